@@ -1,0 +1,43 @@
+# The README's commands. Each creates .venv when it is missing and installs the project
+# with its pinned dependencies (requirements.lock), so a fresh clone needs nothing else.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+OUT ?= runs/reproduce
+
+.PHONY: reproduce test bench lint format lock clean
+
+$(STAMP): pyproject.toml requirements.lock
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@touch $(STAMP)
+
+reproduce: $(STAMP)
+	$(BIN)/punctures reproduce --out $(OUT)
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/pytest
+
+bench: $(STAMP)
+	$(BIN)/python -m bench
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+format: $(STAMP)
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+# Re-pin after editing dependencies: a throwaway venv resolves pyproject.toml afresh.
+lock:
+	rm -rf /tmp/punctures-lock && $(PYTHON) -m venv /tmp/punctures-lock
+	/tmp/punctures-lock/bin/pip install --quiet -e '.[dev]'
+	( sed -n '1,2p' requirements.lock; /tmp/punctures-lock/bin/pip freeze --all --exclude-editable | grep -v -e '^-e' -e '^pip==' ) > requirements.lock.new
+	mv requirements.lock.new requirements.lock
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -1,0 +1,54 @@
+"""Entry point of the `punctures` command.
+
+Sub-commands live in their own modules and are added here. A `PuncturesError` raised
+anywhere below becomes one line on stderr and its exit code (DESIGN section 9).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from punctures import __version__
+from punctures.cli import reproduce, rig
+from punctures.errors import PuncturesError
+
+app = typer.Typer(
+    name="punctures",
+    help="Record, publish, detect and inspect punctures in multi-chamber pneumatic soft actuators.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+app.add_typer(rig.app, name="rig")
+app.command(name="reproduce")(reproduce.reproduce)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"punctures {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """Record, publish, detect and inspect punctures in multi-chamber pneumatic soft actuators."""
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the CLI; user mistakes end as `error: <what>: <why>` and exit 1 or 2."""
+    try:
+        app(args=argv, prog_name="punctures", standalone_mode=True)
+    except PuncturesError as err:
+        typer.echo(f"error: {err}", err=True)
+        sys.exit(err.exit_code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+"""Option parsing shared by several commands."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import typer
+import yaml
+
+from punctures.errors import InvalidInput
+from punctures.recorder.conditions import Condition, parse_puncture
+
+
+def parse_settings(items: list[str], option: str = "--set") -> dict[str, Any]:
+    """`FIELD=VALUE` pairs; values are read as YAML scalars (numbers, true/false, text)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise InvalidInput(option, f"{item!r} is not FIELD=VALUE, for example delay_ms=400")
+        try:
+            out[key] = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            out[key] = raw
+    return out
+
+
+def condition_from_options(punctures: list[str], contact: bool) -> Condition:
+    """The `--puncture CHAMBER:DIAMETER_MM` (repeatable) and `--contact` options."""
+    holes: dict[int, float] = {}
+    for spec in punctures:
+        chamber, diameter = parse_puncture(spec)
+        if chamber in holes:
+            raise InvalidInput("--puncture", f"chamber {chamber} is given twice")
+        holes[chamber] = diameter
+    return Condition(punctures=holes, contact=contact)
+
+
+def echo_json(data: Any) -> None:
+    typer.echo(json.dumps(data, indent=2, sort_keys=False))

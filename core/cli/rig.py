@@ -1,0 +1,97 @@
+"""`punctures rig ...`: look at a rig and run single episodes on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import typer
+
+from punctures.cli.options import condition_from_options, echo_json, parse_settings
+from punctures.recorder.conditions import check_chamber
+from punctures.recorder.protocols import load_protocol
+from punctures.recorder.rigs import open_rig
+from punctures.recorder.streams import EpisodeStream
+
+app = typer.Typer(
+    help="Describe a rig and run single perturbation episodes on it.", no_args_is_help=True
+)
+
+RIG = typer.Option("sim", "--rig", help="'sim' (the simulated rig) or 'serial:PORT'.")
+SEED = typer.Option(0, "--seed", help="Seed of the simulated rig (same seed, same data).", min=0)
+JSON = typer.Option(False, "--json", help="Print a machine-readable result on stdout.")
+
+
+@app.command()
+def describe(rig: str = RIG, seed: int = SEED, json: bool = JSON) -> None:
+    """Print the rig's chambers, sensors, rates and simulator or firmware version."""
+    with open_rig(rig, seed=seed) as r:
+        d = r.describe()
+    if json:
+        echo_json(d.to_dict())
+        return
+    typer.echo(f"rig {d.rig_id} ({d.kind}, version {d.version}): {d.n_chambers} chambers")
+    typer.echo(
+        f"IMU MPU-6050 at {d.imu.rate_hz:g} Hz, +-{d.imu.accel_full_scale_g} g, "
+        f"+-{d.imu.gyro_full_scale_dps} deg/s, low-pass {d.imu.dlpf_hz} Hz"
+    )
+    typer.echo(f"pressure sensors: {f'{d.pressure_rate_hz:g} Hz' if d.has_pressure else 'none'}")
+    typer.echo(f"tip-force sensor: {f'{d.force_rate_hz:g} Hz' if d.has_force else 'none'}")
+    typer.echo(f"nominal pre-inflation pressure: {d.nominal_pressure_kpa:g} kPa")
+
+
+@app.command()
+def run(
+    chamber: int = typer.Option(..., "--chamber", help="Chamber under test, 1 to 7."),
+    protocol: str = typer.Option(
+        "localisation", "--protocol", help="Built-in name or a YAML file."
+    ),
+    settings: list[str] = typer.Option([], "--set", help="Override a protocol field: FIELD=VALUE."),
+    puncture: list[str] = typer.Option(
+        [], "--puncture", help="Simulated puncture CHAMBER:DIAMETER_MM."
+    ),
+    contact: bool = typer.Option(False, "--contact", help="Tip rests on a fixed object."),
+    rig: str = RIG,
+    seed: int = SEED,
+    json: bool = JSON,
+) -> None:
+    """Run one protocol on one chamber and summarise what the sensors saw."""
+    proto = load_protocol(protocol, parse_settings(settings))
+    condition = condition_from_options(puncture, contact)
+    chamber = check_chamber("--chamber", chamber)
+    with open_rig(rig, seed=seed) as r:
+        r.apply_condition(condition)
+        r.pre_inflate()
+        stream = r.run(proto, chamber)
+    summary = summarise(stream)
+    if json:
+        echo_json(summary)
+        return
+    for key, value in summary.items():
+        typer.echo(f"{key:>24}: {value}")
+
+
+def summarise(stream: EpisodeStream) -> dict[str, object]:
+    """A few numbers that show whether a perturbation moved the tip."""
+    accel = stream.imu.accel_si
+    gyro = np.rad2deg(stream.imu.gyro_si)
+    out: dict[str, object] = {
+        "protocol": stream.protocol.name,
+        "chamber": stream.chamber,
+        "punctures_mm": {str(k): v for k, v in stream.condition.punctures.items()},
+        "contact": stream.condition.contact,
+        "duration_s": round((stream.end_ns - stream.start_ns) * 1e-9, 6),
+        "imu_samples": len(stream.imu),
+        "valve_events": len(stream.valves),
+        "accel_mean_m_s2": [round(float(x), 4) for x in accel.mean(axis=0)],
+        "accel_std_m_s2": [round(float(x), 4) for x in accel.std(axis=0)],
+        "gyro_peak_deg_s": [
+            round(float(x), 3) for x in np.abs(gyro - gyro.mean(axis=0)).max(axis=0)
+        ],
+    }
+    if stream.pressure is not None:
+        kpa = stream.pressure.kpa[:, stream.chamber - 1]
+        out["pressure_start_kpa"] = round(float(kpa[0]), 2)
+        out["pressure_peak_kpa"] = round(float(kpa.max()), 2)
+        out["pressure_end_kpa"] = round(float(kpa[-1]), 2)
+    if stream.force is not None:
+        out["tip_force_mean_n"] = round(float(stream.force.newton.mean()), 4)
+    return out

@@ -1,0 +1,1 @@
+"""Datasets: recipes that turn MCAP recordings into versioned Parquet splits (not built yet)."""

@@ -1,0 +1,1 @@
+"""Pipeline: features, puncture detectors, the severity model and evaluation (not built yet)."""

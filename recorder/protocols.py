@@ -1,0 +1,155 @@
+"""Perturbation protocols (paper, section III-C) as plain data.
+
+A protocol is the valve schedule applied to the one chamber under test, all other
+chambers holding their pre-inflation pressure:
+
+    baseline | inflate pulse | delay | deflate pulse (x N, spaced) | tail
+
+Durations are milliseconds. The defaults are the paper's: a 20 ms inflation pulse, a
+500 ms delay and a 20 ms deflation pulse; the severity protocol ends with four deflation
+pulses instead of one. The paper gives no spacing for those four: we start one every
+100 ms (20 ms open, 80 ms closed), long enough for the exhaust valve to close fully
+(its response is about 5-10 ms) and short enough that the four act as one deflation
+cycle on the chamber.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from punctures.errors import InvalidInput
+from punctures.validate import check_int, check_range, from_mapping
+
+# Bounds that protect a silicone chamber and keep episodes finite: an inlet valve open
+# for a second at pump pressure can burst a chamber, and episodes over a minute long
+# are not perturbations any more.
+MAX_PULSE_MS = 1000.0
+MAX_PHASE_MS = 60_000.0
+MAX_DEFLATE_PULSES = 20
+
+
+@dataclass(frozen=True)
+class ValveCommand:
+    """One timed valve opening of the chamber under test, relative to episode start."""
+
+    start_ms: float
+    duration_ms: float
+    valve: str  # "inlet" or "exhaust"
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A perturbation schedule; every duration is a parameter, the defaults the paper's."""
+
+    name: str = "localisation"
+    baseline_ms: float = 200.0
+    inflate_ms: float = 20.0
+    delay_ms: float = 500.0
+    deflate_ms: float = 20.0
+    deflate_pulses: int = 1
+    deflate_spacing_ms: float = 100.0
+    tail_ms: float = 500.0
+    record_pressure: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InvalidInput("name", "expected a non-empty protocol name")
+        check_range("baseline_ms", self.baseline_ms, 0, MAX_PHASE_MS, unit="ms")
+        check_range("inflate_ms", self.inflate_ms, 0, MAX_PULSE_MS, low_inclusive=False, unit="ms")
+        check_range("delay_ms", self.delay_ms, 0, MAX_PHASE_MS, unit="ms")
+        check_range("deflate_ms", self.deflate_ms, 0, MAX_PULSE_MS, low_inclusive=False, unit="ms")
+        check_int("deflate_pulses", self.deflate_pulses, 1, MAX_DEFLATE_PULSES)
+        check_range("deflate_spacing_ms", self.deflate_spacing_ms, 0, MAX_PHASE_MS, unit="ms")
+        check_range("tail_ms", self.tail_ms, 0, MAX_PHASE_MS, unit="ms")
+        if self.deflate_pulses > 1 and self.deflate_spacing_ms <= self.deflate_ms:
+            raise InvalidInput(
+                "deflate_spacing_ms",
+                f"{self.deflate_spacing_ms:g} ms must exceed deflate_ms ({self.deflate_ms:g} ms) "
+                "when there is more than one deflation pulse",
+            )
+        if not isinstance(self.record_pressure, bool):
+            raise InvalidInput(
+                "record_pressure", f"expected true or false, got {self.record_pressure!r}"
+            )
+
+    @property
+    def commands(self) -> tuple[ValveCommand, ...]:
+        """The valve openings of the chamber under test, in time order."""
+        inflate = ValveCommand(self.baseline_ms, self.inflate_ms, "inlet")
+        first_deflate = self.baseline_ms + self.inflate_ms + self.delay_ms
+        deflates = tuple(
+            ValveCommand(first_deflate + k * self.deflate_spacing_ms, self.deflate_ms, "exhaust")
+            for k in range(self.deflate_pulses)
+        )
+        return (inflate, *deflates)
+
+    @property
+    def perturbation_ms(self) -> float:
+        """From the start of the inflation pulse to the end of the last deflation pulse."""
+        last = self.commands[-1]
+        return last.start_ms + last.duration_ms - self.baseline_ms
+
+    @property
+    def duration_ms(self) -> float:
+        """Length of one episode: baseline, perturbation and tail."""
+        return self.baseline_ms + self.perturbation_ms + self.tail_ms
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "protocol") -> Protocol:
+        """Build from a mapping (a YAML file's content); unknown fields are refused."""
+        return from_mapping(cls, data, where)
+
+
+LOCALISATION = Protocol()
+SEVERITY = Protocol(name="severity", deflate_pulses=4, record_pressure=True)
+
+BUILTIN_PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (LOCALISATION, SEVERITY)}
+
+
+def get_protocol(spec: str | dict[str, Any] | Protocol) -> Protocol:
+    """A protocol from a built-in name, a mapping, or a protocol (returned as is).
+
+    A mapping may name a built-in in `base:` and override some of its fields.
+    """
+    if isinstance(spec, Protocol):
+        return spec
+    if isinstance(spec, str):
+        if spec not in BUILTIN_PROTOCOLS:
+            raise InvalidInput(
+                "protocol", f"unknown protocol {spec!r}; built-ins: {', '.join(BUILTIN_PROTOCOLS)}"
+            )
+        return BUILTIN_PROTOCOLS[spec]
+    if isinstance(spec, dict) and "base" in spec:
+        data = dict(spec)
+        base = get_protocol(data.pop("base"))
+        merged = {**base.to_dict(), **data}
+        return Protocol.from_dict(merged)
+    return Protocol.from_dict(spec)
+
+
+def load_protocol(spec: str, overrides: dict[str, Any] | None = None) -> Protocol:
+    """A protocol from a built-in name or a YAML file, with optional field overrides.
+
+    This is what the command line's `--protocol NAME|FILE` and `--set FIELD=VALUE` use.
+    """
+    from pathlib import Path
+
+    from punctures.yamlio import load_yaml
+
+    if spec in BUILTIN_PROTOCOLS:
+        base: Protocol = BUILTIN_PROTOCOLS[spec]
+    elif spec.endswith((".yaml", ".yml")) or Path(spec).exists():
+        base = get_protocol(load_yaml(spec))
+    else:
+        raise InvalidInput(
+            "--protocol",
+            f"{spec!r} is neither a built-in ({', '.join(BUILTIN_PROTOCOLS)}) nor a YAML file",
+        )
+    if not overrides:
+        return base
+    # Unknown override names are refused by from_dict like unknown fields in a file.
+    return Protocol.from_dict({**base.to_dict(), **overrides})

@@ -1,0 +1,53 @@
+"""Compressible flow through orifices (valves, punctures) and the pump's supply curve.
+
+The orifice model is the isentropic nozzle of ISO 6358 / Simscape: choked flow when the
+downstream/upstream pressure ratio is below the critical ratio (0.528 for air), the
+subsonic branch above it, and a linear (laminar) branch near a ratio of 1 where the
+subsonic formula's slope is infinite. Flow scales with the effective area Cd * A, so
+with the hole's diameter squared.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from punctures.recorder.sim.params import GasParams, PneumaticParams
+
+
+def circle_area_m2(diameter_mm: np.ndarray | float) -> np.ndarray | float:
+    return math.pi * (np.asarray(diameter_mm) * 1e-3) ** 2 / 4.0
+
+
+class Orifice:
+    """Mass flow through an orifice of effective area `cda` (m^2), vectorised."""
+
+    def __init__(self, gas: GasParams) -> None:
+        g, rt = gas.gamma, gas.r_specific * gas.temperature_k
+        self.critical_ratio = (2.0 / (g + 1.0)) ** (g / (g - 1.0))
+        self._choked = math.sqrt(g / rt * (2.0 / (g + 1.0)) ** ((g + 1.0) / (g - 1.0)))
+        self._subsonic = math.sqrt(2.0 * g / (rt * (g - 1.0)))
+        self._e1, self._e2 = 2.0 / g, (g + 1.0) / g
+        self.laminar_ratio = gas.laminar_ratio
+        r = gas.laminar_ratio
+        # Slope of the subsonic branch's value at the laminar ratio, continued linearly to 0.
+        self._laminar = self._subsonic * math.sqrt(r**self._e1 - r**self._e2) / (1.0 - r)
+
+    def mass_flow(self, p_a: np.ndarray, p_b: np.ndarray, cda: np.ndarray) -> np.ndarray:
+        """kg/s from side a to side b (negative when b is at the higher pressure)."""
+        p_up = np.maximum(p_a, p_b)
+        p_dn = np.minimum(p_a, p_b)
+        r = p_dn / p_up
+        psi = np.sqrt(np.maximum(r**self._e1 - r**self._e2, 0.0))
+        coeff = np.where(r <= self.critical_ratio, self._choked, self._subsonic * psi)
+        coeff = np.where(r > self.laminar_ratio, self._laminar * (1.0 - r), coeff)
+        return np.sign(p_a - p_b) * cda * p_up * coeff
+
+
+def pump_mass_flow(p_supply: np.ndarray, pneu: PneumaticParams, gas: GasParams) -> np.ndarray:
+    """A diaphragm pump's linear curve: free flow at 0 kPa gauge, none at stall."""
+    rho_atm = gas.p_atm / (gas.r_specific * gas.temperature_k)
+    q_max = pneu.pump_flow_lpm * 1e-3 / 60.0  # m^3/s
+    load = (p_supply - gas.p_atm) / (pneu.pump_stall_kpa * 1e3)
+    return rho_atm * q_max * np.clip(1.0 - load, 0.0, 1.0)

@@ -1,0 +1,255 @@
+"""`SimulatedRig`: the rig interface on top of the physics model.
+
+Randomness has two levels, both from the one seed: the rig unit (chamber and valve
+spread, the IMU part) is drawn once from `[seed, 0]`; episode n draws its own variation
+and sensor noise from `[seed, 1, n]`. An episode therefore does not depend on how many
+others are simulated with it, and a campaign resumed at episode n continues the same.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from itertools import groupby
+
+import numpy as np
+
+from punctures.recorder.conditions import N_CHAMBERS, Condition
+from punctures.recorder.protocols import Protocol
+from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
+from punctures.recorder.sim import imu as mpu
+from punctures.recorder.sim.engine import Integrator, RawTraces
+from punctures.recorder.sim.params import SimParams
+from punctures.recorder.sim.physics import RigUnit, sample_batch
+from punctures.recorder.streams import (
+    EXHAUST,
+    INLET,
+    EpisodeStream,
+    ForceSamples,
+    ImuSamples,
+    PressureSamples,
+    ValveEvents,
+)
+from punctures.validate import check_int, check_range
+
+SIMULATOR_VERSION = "1.0.0"
+MAX_SEED = 2**63 - 1
+DEFAULT_BATCH = 1024  # episodes integrated together: large enough to amortise numpy's overhead
+
+
+class SimulatedRig(Rig):
+    """The seven-chamber actuator, its valves, pump and sensors, simulated."""
+
+    needs_operator = False
+
+    def __init__(
+        self,
+        seed: int = 0,
+        *,
+        imu: ImuConfig | None = None,
+        params: SimParams | None = None,
+        nominal_pressure_kpa: float | None = None,
+        pressure_sensors: bool = True,
+        force_sensor: bool = True,
+        first_episode: int = 0,
+        rig_id: str | None = None,
+        batch_size: int = DEFAULT_BATCH,
+    ) -> None:
+        self.seed = check_int("seed", seed, 0, MAX_SEED)
+        self.imu = imu or ImuConfig()
+        self.params = params or SimParams()
+        self.nominal_pressure_kpa = check_range(
+            "nominal_pressure_kpa",
+            self.params.pneumatics.nominal_pressure_kpa
+            if nominal_pressure_kpa is None
+            else nominal_pressure_kpa,
+            0.0,
+            0.8 * self.params.pneumatics.pump_stall_kpa,
+            low_inclusive=False,
+            unit="kPa (above 80 % of the pump's stall pressure the valves cannot fill in time)",
+        )
+        self.pressure_sensors = pressure_sensors
+        self.force_sensor = force_sensor
+        self.rig_id = rig_id or f"sim-{self.seed}"
+        self.batch_size = check_int("batch_size", batch_size, 1, 100_000)
+        self.next_episode = check_int("first_episode", first_episode, 0, MAX_SEED)
+        self.clock_ns = 0
+        self._condition = Condition()
+        self._unit = RigUnit.sample(self.params, N_CHAMBERS, np.random.default_rng([self.seed, 0]))
+        self._integrator = Integrator(self.params, N_CHAMBERS)
+        self._imu_seq = 0
+        self._pressure_seq = 0
+        self._force_seq = 0
+        self._description = self._describe()
+
+    # -- Rig interface -------------------------------------------------------------------
+
+    def describe(self) -> RigDescription:
+        return self._description
+
+    def _describe(self) -> RigDescription:
+        return RigDescription(
+            rig_id=self.rig_id,
+            kind="sim",
+            version=SIMULATOR_VERSION,
+            n_chambers=N_CHAMBERS,
+            imu=self.imu,
+            pressure_rate_hz=self.params.pressure_sensor.rate_hz if self.pressure_sensors else None,
+            force_rate_hz=self.params.force_sensor.rate_hz if self.force_sensor else None,
+            nominal_pressure_kpa=self.nominal_pressure_kpa,
+            parameters={"seed": self.seed, "sim": self.params.to_dict()},
+        )
+
+    def apply_condition(self, condition: Condition) -> None:
+        self._condition = condition
+
+    def pre_inflate(self) -> None:
+        """Every simulated episode starts pre-inflated; the time it takes is on the clock."""
+
+    def run(self, protocol: Protocol, chamber: int) -> EpisodeStream:
+        return next(iter(self.run_many([EpisodeRequest(protocol, chamber, self._condition)])))
+
+    def run_many(self, requests: Sequence[EpisodeRequest]) -> Iterator[EpisodeStream]:
+        """Integrate consecutive episodes of one protocol together, in batches."""
+        for request in requests:
+            self.check_chamber(request.chamber)
+        for protocol, group in groupby(requests, key=lambda r: r.protocol):
+            items = list(group)
+            for start in range(0, len(items), self.batch_size):
+                yield from self._run_batch(protocol, items[start : start + self.batch_size])
+
+    # -- internals -----------------------------------------------------------------------
+
+    def _step_index(self, t_rel_ns: np.ndarray) -> np.ndarray:
+        """The integration step at (or just before) each sample time."""
+        return np.floor(t_rel_ns * 1e-6 / self.params.dt_ms + 1e-9).astype(np.int64)
+
+    def _run_batch(self, protocol: Protocol, requests: list[EpisodeRequest]) -> list[EpisodeStream]:
+        n = len(requests)
+        keys = range(self.next_episode, self.next_episode + n)
+        period_ns = round((protocol.duration_ms * 1e-3 + self.params.inter_episode_s) * 1e9)
+        starts = [self.clock_ns + i * period_ns for i in range(n)]
+        rngs = [np.random.default_rng([self.seed, 1, key]) for key in keys]
+        phys = sample_batch(
+            self.params,
+            self._unit,
+            [r.chamber for r in requests],
+            [r.condition for r in requests],
+            self.nominal_pressure_kpa,
+            rngs,
+            [s * 1e-9 for s in starts],
+        )
+        raw = self._integrator.run(phys, protocol, self.nominal_pressure_kpa)
+        # Sensor noise is drawn after the physics, from each episode's generator in turn.
+        unit_noise = np.stack([rng.standard_normal((*raw.imu_force.shape[1:2], 6)) for rng in rngs])
+        accel, gyro = mpu.imu_counts(
+            raw.imu_force,
+            raw.imu_rate,
+            self._unit.imu,
+            self.imu,
+            self.params.imu_noise,
+            phys.campaign_time_s,
+            unit_noise,
+        )
+        streams = [
+            self._stream(protocol, req, starts[i], accel[i], gyro[i], raw, i, rngs[i])
+            for i, req in enumerate(requests)
+        ]
+        self.next_episode += n
+        self.clock_ns = starts[-1] + period_ns
+        self._condition = requests[-1].condition
+        return streams
+
+    def _stream(
+        self,
+        protocol: Protocol,
+        request: EpisodeRequest,
+        start_ns: int,
+        accel: np.ndarray,
+        gyro: np.ndarray,
+        raw: RawTraces,
+        i: int,
+        rng: np.random.Generator,
+    ) -> EpisodeStream:
+        period = round(1e9 / self.imu.rate_hz)
+        n_imu = len(accel)
+        imu = ImuSamples(
+            t_ns=start_ns + period * np.arange(n_imu, dtype=np.int64),
+            seq=(self._imu_seq + np.arange(n_imu)).astype(np.uint32),
+            accel_counts=accel,
+            gyro_counts=gyro,
+            accel_scale=mpu.accel_scale(self.imu),
+            gyro_scale=mpu.gyro_scale(self.imu),
+        )
+        self._imu_seq += n_imu
+
+        pressure = None
+        if self.pressure_sensors and protocol.record_pressure:
+            ps = self.params.pressure_sensor
+            t_rel = _sensor_times_ns(protocol, ps.rate_hz)
+            true_kpa = raw.pressure_pa[i, self._step_index(t_rel)] * 1e-3
+            kpa = true_kpa + ps.noise_kpa * rng.standard_normal(true_kpa.shape)
+            counts = np.clip(np.rint(kpa * ps.counts_per_kpa + ps.offset_counts), 0, 1023).astype(
+                np.uint16
+            )
+            n_p = len(counts)
+            pressure = PressureSamples(
+                t_ns=start_ns + t_rel,
+                seq=(self._pressure_seq + np.arange(n_p)).astype(np.uint32),
+                counts=counts,
+                scale_kpa=1.0 / ps.counts_per_kpa,
+                offset_counts=ps.offset_counts,
+            )
+            self._pressure_seq += n_p
+
+        force = None
+        if self.force_sensor and request.condition.contact:
+            fs = self.params.force_sensor
+            t_rel = _sensor_times_ns(protocol, fs.rate_hz)
+            true_n = raw.force_n[i, self._step_index(t_rel)]
+            newton = true_n + fs.noise_n * rng.standard_normal(true_n.shape)
+            n_f = len(newton)
+            force = ForceSamples(
+                t_ns=start_ns + t_rel,
+                seq=(self._force_seq + np.arange(n_f)).astype(np.uint32),
+                counts=np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32),
+                scale_n=fs.newton_per_count,
+                offset_counts=fs.offset_counts,
+            )
+            self._force_seq += n_f
+
+        return EpisodeStream(
+            protocol=protocol,
+            chamber=request.chamber,
+            condition=request.condition,
+            start_ns=start_ns,
+            end_ns=start_ns + round(protocol.duration_ms * 1e6),
+            valves=_valve_events(protocol, request.chamber, start_ns),
+            imu=imu,
+            pressure=pressure,
+            force=force,
+        )
+
+
+def _sensor_times_ns(protocol: Protocol, rate_hz: float) -> np.ndarray:
+    """Sample times of a sensor running at `rate_hz` over one episode, from its start."""
+    n = int(protocol.duration_ms * 1e-3 * rate_hz)
+    return np.rint(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
+
+
+def _valve_events(protocol: Protocol, chamber: int, start_ns: int) -> ValveEvents:
+    """The schedule as the rig's clock executes it: exact on the simulator's clock."""
+    times, valves, opens = [], [], []
+    for c in protocol.commands:
+        kind = INLET if c.valve == "inlet" else EXHAUST
+        times += [
+            start_ns + round(c.start_ms * 1e6),
+            start_ns + round((c.start_ms + c.duration_ms) * 1e6),
+        ]
+        valves += [kind, kind]
+        opens += [True, False]
+    return ValveEvents(
+        t_ns=np.array(times, dtype=np.int64),
+        chamber=np.full(len(times), chamber, dtype=np.uint8),
+        valve=np.array(valves, dtype=np.uint8),
+        is_open=np.array(opens, dtype=bool),
+    )

@@ -1,0 +1,1 @@
+"""Viewer: episodes, errors and severity in rerun (not built yet)."""
