@@ -7,8 +7,8 @@ of the tested chamber's two valves, and the chain's joint angles and rates. One 
 2. gas: isothermal chambers of pressure-dependent volume,
    dp/dt = R T (m_in - m_out - m_leak) / (V(p) + p dV/dp), explicit Euler;
 3. bending: M theta'' + C theta' + K theta = G dp - dV_g/dtheta - J_x^T F_contact,
-   linearly implicit Euler on the linear part (M, C, K at the episode's start), the
-   rest (pressure stiffening, gravity, contact) explicit.
+   BDF2 (implicit, second order) on the linear part (M, C, K at the episode's start),
+   the rest (pressure stiffening, gravity, contact) explicit.
 
 M is the mass matrix at the episode's initial pose: the perturbations move the joints by
 milliradians, so its change over an episode is second order and left out.
@@ -117,9 +117,12 @@ class Integrator:
         k_ref = phys.stiffness_nm_per_rad * (1 + me.pressure_stiffening_per_kpa * gauge * 1e-3)
         mass = mass_matrix(self.geo, theta)
         damping = phys.damping_s[:, None] * k_ref
-        lhs = mass + dt * _diag(damping) + dt**2 * _diag(k_ref)
-        q = np.linalg.inv(lhs)
+        # BDF2 (second order, L-stable: no numerical damping of the slow modes to speak
+        # of, the stiff fast modes damped): A v' = M h_v + (2 dt / 3) (f - K h_theta).
+        h = 2.0 * dt / 3.0
+        q = np.linalg.inv(mass + h * _diag(damping) + h**2 * _diag(k_ref))
         pm = q @ mass
+        theta_prev, omega_prev = theta - dt * omega, omega.copy()
 
         inlet = [
             (c.start_ms * 1e-3, (c.start_ms + c.duration_ms) * 1e-3)
@@ -141,14 +144,13 @@ class Integrator:
         tipx = np.empty((b, n_imu))
         pressure = np.empty((b, n_steps, k))
         force_n = np.empty((b, n_steps))
-        force = np.zeros(b)
 
         # Only punctured chambers leak: compute their flow on the flat list of them.
         leak_rows, leak_cols = np.nonzero(phys.puncture_cda_m2 > 0)
         leak_cda = phys.puncture_cda_m2[leak_rows, leak_cols]
         p_atm_leak = np.full(len(leak_rows), gas.p_atm)
         # One product advances the rates: omega' = P omega + dt Q tau.
-        step_matrix = np.concatenate([pm, dt * q], axis=-1)
+        step_matrix = np.concatenate([pm, h * q], axis=-1)
         weight_g = me.gravity * self.geo.length * self.geo.mass_below
         length = self.geo.length
         stiffening = me.pressure_stiffening_per_kpa * 1e-3
@@ -164,7 +166,6 @@ class Integrator:
                 )
                 tipx[:, j] = tip_x(self.geo, absolute_angles(theta))
             pressure[:, n] = pabs - gas.p_atm
-            force_n[:, n] = force
 
             open_in = _valve_step(open_in, _commanded(t, dt, inlet, phys.inlet_delay_s), lag)
             open_ex = _valve_step(open_ex, _commanded(t, dt, exhaust, phys.exhaust_delay_s), lag)
@@ -194,19 +195,24 @@ class Integrator:
             depth = np.sum(length * sin, axis=-1) - wall
             speed = np.sum(jx * omega, axis=-1)
             force = np.where(depth > 0, np.maximum(k_contact * depth + c_contact * speed, 0.0), 0.0)
+            force_n[:, n] = force
             stiff = phys.stiffness_nm_per_rad * (1 + stiffening * gauge)
+            hist_theta = (4.0 * theta - theta_prev) / 3.0
+            hist_omega = (4.0 * omega - omega_prev) / 3.0
             tau = (
                 phys.moment_nm_per_pa * gauge
                 - stiff * theta
+                + k_ref * (theta - hist_theta)
                 - reverse_cumsum(weight_g * sin)
                 - force[:, None] * jx
             )
             new_omega = np.sum(
-                step_matrix * np.concatenate([omega, tau], axis=-1)[:, None, :], axis=-1
+                step_matrix * np.concatenate([hist_omega, tau], axis=-1)[:, None, :], axis=-1
             )
-            alpha = (new_omega - omega) / dt
+            alpha = (3.0 * new_omega - 4.0 * omega + omega_prev) / (2.0 * dt)
+            theta_prev, omega_prev = theta, omega
             omega = new_omega
-            theta = theta + dt * omega
+            theta = hist_theta + h * new_omega
 
         return RawTraces(imu_force, imu_rate, pressure, force_n, tipx)
 

@@ -75,7 +75,7 @@ class MechanicalParams:
     # 0.3 N, estimate); damping is the silicone's, about 0.3 of critical for the tip mass.
     contact_stiffness_n_per_m: float = 300.0
     contact_damping_ns_per_m: float = 1.0
-    contact_preload_mm: float = 1.0  # the object is placed 1 mm inside the free tip position
+    contact_preload_mm: float = 3.0  # the object is placed 3 mm inside the free tip position
 
 
 @dataclass(frozen=True)

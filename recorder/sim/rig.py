@@ -3,12 +3,13 @@
 Randomness has two levels, both from the one seed: the rig unit (chamber and valve
 spread, the IMU part) is drawn once from `[seed, 0]`; episode n draws its own variation
 and sensor noise from `[seed, 1, n]`. An episode therefore does not depend on how many
-others are simulated with it, and a campaign resumed at episode n continues the same.
+others are simulated with it, and a campaign resumed at episode n (with the rig clock
+where episode n started: `first_episode=n, clock_ns=...`) continues bit for bit.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from itertools import groupby
 
 import numpy as np
@@ -19,7 +20,7 @@ from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescriptio
 from punctures.recorder.sim import imu as mpu
 from punctures.recorder.sim.engine import Integrator, RawTraces
 from punctures.recorder.sim.params import SimParams
-from punctures.recorder.sim.physics import RigUnit, sample_batch
+from punctures.recorder.sim.physics import BatchPhysics, RigUnit, sample_batch
 from punctures.recorder.streams import (
     EXHAUST,
     INLET,
@@ -51,6 +52,7 @@ class SimulatedRig(Rig):
         pressure_sensors: bool = True,
         force_sensor: bool = True,
         first_episode: int = 0,
+        clock_ns: int = 0,
         rig_id: str | None = None,
         batch_size: int = DEFAULT_BATCH,
     ) -> None:
@@ -72,7 +74,7 @@ class SimulatedRig(Rig):
         self.rig_id = rig_id or f"sim-{self.seed}"
         self.batch_size = check_int("batch_size", batch_size, 1, 100_000)
         self.next_episode = check_int("first_episode", first_episode, 0, MAX_SEED)
-        self.clock_ns = 0
+        self.clock_ns = check_int("clock_ns", clock_ns, 0, MAX_SEED)
         self._condition = Condition()
         self._unit = RigUnit.sample(self.params, N_CHAMBERS, np.random.default_rng([self.seed, 0]))
         self._integrator = Integrator(self.params, N_CHAMBERS)
@@ -123,11 +125,28 @@ class SimulatedRig(Rig):
         """The integration step at (or just before) each sample time."""
         return np.floor(t_rel_ns * 1e-6 / self.params.dt_ms + 1e-9).astype(np.int64)
 
-    def _run_batch(self, protocol: Protocol, requests: list[EpisodeRequest]) -> list[EpisodeStream]:
-        n = len(requests)
-        keys = range(self.next_episode, self.next_episode + n)
-        period_ns = round((protocol.duration_ms * 1e-3 + self.params.inter_episode_s) * 1e9)
-        starts = [self.clock_ns + i * period_ns for i in range(n)]
+    def true_traces(
+        self,
+        protocol: Protocol,
+        requests: Sequence[EpisodeRequest],
+        edit: Callable[[BatchPhysics], BatchPhysics] | None = None,
+    ) -> tuple[RawTraces, BatchPhysics]:
+        """The noise-free physics of the next episodes, without running them.
+
+        For physics tests and studies: the rig's clock and episode counter do not move.
+        `edit` may change the sampled physical quantities before integration.
+        """
+        _, phys, raw = self._physics(protocol, list(requests), self.clock_ns, edit)
+        return raw, phys
+
+    def _physics(
+        self,
+        protocol: Protocol,
+        requests: list[EpisodeRequest],
+        clock_ns: int,
+        edit: Callable[[BatchPhysics], BatchPhysics] | None = None,
+    ) -> tuple[list[np.random.Generator], BatchPhysics, RawTraces]:
+        keys = range(self.next_episode, self.next_episode + len(requests))
         rngs = [np.random.default_rng([self.seed, 1, key]) for key in keys]
         phys = sample_batch(
             self.params,
@@ -136,9 +155,22 @@ class SimulatedRig(Rig):
             [r.condition for r in requests],
             self.nominal_pressure_kpa,
             rngs,
-            [s * 1e-9 for s in starts],
+            [s * 1e-9 for s in self._starts(protocol, len(requests), clock_ns)],
         )
-        raw = self._integrator.run(phys, protocol, self.nominal_pressure_kpa)
+        if edit is not None:
+            phys = edit(phys)
+        return rngs, phys, self._integrator.run(phys, protocol, self.nominal_pressure_kpa)
+
+    def _period_ns(self, protocol: Protocol) -> int:
+        return round((protocol.duration_ms * 1e-3 + self.params.inter_episode_s) * 1e9)
+
+    def _starts(self, protocol: Protocol, n: int, clock_ns: int) -> list[int]:
+        return [clock_ns + i * self._period_ns(protocol) for i in range(n)]
+
+    def _run_batch(self, protocol: Protocol, requests: list[EpisodeRequest]) -> list[EpisodeStream]:
+        n = len(requests)
+        starts = self._starts(protocol, n, self.clock_ns)
+        rngs, phys, raw = self._physics(protocol, requests, self.clock_ns)
         # Sensor noise is drawn after the physics, from each episode's generator in turn.
         unit_noise = np.stack([rng.standard_normal((*raw.imu_force.shape[1:2], 6)) for rng in rngs])
         accel, gyro = mpu.imu_counts(
@@ -155,7 +187,7 @@ class SimulatedRig(Rig):
             for i, req in enumerate(requests)
         ]
         self.next_episode += n
-        self.clock_ns = starts[-1] + period_ns
+        self.clock_ns = starts[-1] + self._period_ns(protocol)
         self._condition = requests[-1].condition
         return streams
 

@@ -1,0 +1,57 @@
+"""Shared fixtures. Tests run with no hardware, display or network."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import pytest
+
+from punctures.recorder.conditions import Condition
+from punctures.recorder.protocols import Protocol
+from punctures.recorder.rig import EpisodeRequest
+from punctures.recorder.sim import SimParams, SimulatedRig
+from punctures.recorder.sim.engine import RawTraces
+from punctures.recorder.sim.params import ImuNoiseParams
+from punctures.recorder.sim.physics import BatchPhysics
+
+RawRunner = Callable[..., tuple[RawTraces, BatchPhysics]]
+
+
+@pytest.fixture
+def raw_physics() -> RawRunner:
+    """The simulator's physics alone (no sensor model) for a few episodes.
+
+    Physics tests look at the true pressures and motion, free of sensor noise; `edit`
+    lets a test set a physical quantity directly (for example a starting pressure).
+    """
+
+    def run(
+        protocol: Protocol,
+        chambers: Sequence[int],
+        conditions: Sequence[Condition],
+        *,
+        seed: int = 7,
+        edit: Callable[[BatchPhysics], BatchPhysics] | None = None,
+    ) -> tuple[RawTraces, BatchPhysics]:
+        requests = [
+            EpisodeRequest(protocol, c, cond) for c, cond in zip(chambers, conditions, strict=True)
+        ]
+        return SimulatedRig(seed=seed).true_traces(protocol, requests, edit)
+
+    return run
+
+
+@pytest.fixture
+def ideal_imu_params() -> SimParams:
+    """Simulator parameters with a perfect IMU part: no offsets, drift or misalignment."""
+    perfect = ImuNoiseParams(
+        accel_bias_mg_std=0.0,
+        gyro_bias_dps_std=0.0,
+        scale_error_std=0.0,
+        cross_axis_std=0.0,
+        misalignment_deg_std=0.0,
+        accel_drift_mg=0.0,
+        gyro_drift_dps=0.0,
+    )
+    return dataclasses.replace(SimParams(), imu_noise=perfect)

@@ -1,0 +1,208 @@
+"""Physics sanity of the simulated rig. Each tolerance is justified where it is set."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy import optimize, signal
+
+from punctures.recorder.conditions import Condition
+from punctures.recorder.protocols import LOCALISATION, SEVERITY, Protocol
+from punctures.recorder.rig import EpisodeRequest, ImuConfig
+from punctures.recorder.sim import SimulatedRig
+from punctures.recorder.sim.imu import G0
+
+# The leak test needs quiet valves for a while: a long baseline before the pulses.
+QUIET = Protocol(name="quiet", baseline_ms=1500.0, tail_ms=0.0)
+
+
+def test_intact_chamber_holds_its_pressure(raw_physics):
+    raw, phys = raw_physics(SEVERITY, [3, 3], [Condition(), Condition()])
+    p = raw.pressure_pa[:, :, 2] * 1e-3  # kPa, chamber 3, one value per 1 ms step
+    inflated_ms = int(SEVERITY.baseline_ms + SEVERITY.inflate_ms + 20)  # pulse over, valve seated
+    deflate_ms = int(SEVERITY.commands[1].start_ms)
+    hold = p[:, inflated_ms:deflate_ms]
+    # With no hole the only flows are through closed valves, which are exactly zero:
+    # the held pressure may not move by more than rounding (1e-9 kPa).
+    assert np.ptp(hold, axis=1).max() < 1e-9
+    assert np.all(hold[:, 0] > phys.p0_gauge_pa[:, 2] * 1e-3 + 2.0)  # the pulse did inflate it
+    others = np.delete(raw.pressure_pa, 2, axis=2)
+    assert np.ptp(others, axis=1).max() < 1e-6  # untouched chambers keep pre-inflation
+
+
+def _leak_time_steps(trace_kpa: np.ndarray, high: float, low: float) -> float:
+    """Steps taken to fall from `high` to `low`, interpolated between steps."""
+
+    def crossing(level: float) -> float:
+        i = int(np.argmax(trace_kpa < level))
+        a, b = trace_kpa[i - 1], trace_kpa[i]
+        return i - 1 + (a - level) / (a - b)
+
+    return crossing(low) - crossing(high)
+
+
+def test_punctured_chamber_leaks_and_leak_time_scales_as_one_over_d_squared():
+    def start_inflated(phys):
+        p0 = phys.p0_gauge_pa.copy()
+        p0[:, 2] = 20e3  # the hole was made after pre-inflation: it starts full
+        return dataclasses.replace(phys, p0_gauge_pa=p0)
+
+    # A 2.00 mm hole empties the chamber in ~15 ms: a 0.25 ms step resolves it in 60.
+    rig = SimulatedRig(seed=7, params=dataclasses.replace(SimulatedRig().params, dt_ms=0.25))
+    requests = [EpisodeRequest(QUIET, 3, Condition({3: d})) for d in (1.06, 2.00)]
+    raw, _ = rig.true_traces(QUIET, requests, start_inflated)
+    p = raw.pressure_pa[:, : 4 * 1500, 2] * 1e-3
+    assert p[0, -1] < 0.5 and p[1, -1] < 0.5  # both drained to ambient within 1.5 s
+    t_106, t_200 = (_leak_time_steps(p[i], 15.0, 3.0) for i in range(2))
+    # Between the same two pressures the isothermal leak time is inversely proportional
+    # to Cd * A, so to d^2: (2.00 / 1.06)^2 = 3.56. Both levels stay far above the
+    # laminar branch (< 0.5 kPa); explicit Euler over the 2.00 mm leak's ~40 steps
+    # errs by ~1 %: 2.5 % covers it.
+    assert t_106 / t_200 == pytest.approx((2.00 / 1.06) ** 2, rel=0.025)
+
+
+def test_resting_imu_reads_one_g_and_no_rotation(ideal_imu_params):
+    still = dataclasses.replace(ideal_imu_params.variation, initial_velocity_std_rad_s=0.0)
+    rig = SimulatedRig(seed=3, params=dataclasses.replace(ideal_imu_params, variation=still))
+    stream = rig.run(Protocol(name="rest", baseline_ms=1000.0), 3)
+    rest = slice(50, 1000)  # before the inflation pulse
+    accel, gyro = stream.imu.accel_si[rest], stream.imu.gyro_si[rest]
+    # Noise only: ~5 mg and ~0.05 deg/s per sample over the 94 Hz band, and the low-pass
+    # leaves ~180 independent samples in 950: the means are within 0.4 mg and
+    # 0.004 deg/s (1 sigma). We allow about 5 sigma.
+    assert np.linalg.norm(accel.mean(axis=0)) == pytest.approx(G0, abs=2e-3 * G0)
+    assert np.abs(np.rad2deg(gyro.mean(axis=0))).max() < 0.02
+
+
+def test_resting_imu_offsets_stay_within_the_modelled_bands():
+    rig = SimulatedRig(seed=11)
+    noise = rig.params.imu_noise
+    stream = rig.run(LOCALISATION, 3)
+    rest = slice(50, int(LOCALISATION.baseline_ms))
+    accel, gyro = stream.imu.accel_si[rest], stream.imu.gyro_si[rest]
+    # A real part's offsets: the norm can differ from 1 g by the offset (4 sigma per
+    # axis, summed over axes) plus a 4-sigma sensitivity error, plus drift.
+    bound = (4 * np.sqrt(3) * noise.accel_bias_mg_std + noise.accel_drift_mg) * 1e-3 * G0
+    bound += 4 * noise.scale_error_std * G0
+    assert abs(np.linalg.norm(accel.mean(axis=0)) - G0) < bound
+    gyro_bound = 4 * noise.gyro_bias_dps_std + noise.gyro_drift_dps
+    assert np.abs(np.rad2deg(gyro.mean(axis=0))).max() < gyro_bound
+
+
+def test_resting_noise_density_matches_the_configured_density(ideal_imu_params):
+    rig = SimulatedRig(seed=5, params=ideal_imu_params)
+    rest = Protocol(name="rest", baseline_ms=4000.0, tail_ms=0.0)
+    streams = list(rig.run_many([EpisodeRequest(rest, 3, Condition())] * 4))
+    fs = rig.imu.rate_hz
+    accel = np.concatenate([s.imu.accel_si[500:4000] for s in streams])
+    gyro = np.concatenate([s.imu.gyro_si[500:4000] for s in streams])
+    f, pa = signal.welch(accel, fs=fs, nperseg=1024, axis=0)
+    _, pg = signal.welch(gyro, fs=fs, nperseg=1024, axis=0)
+    # 15-40 Hz: above the residual bending motion (6 Hz mode, long settled), below the
+    # 94 Hz low-pass, whose gain there is 0.97-1.0. Quantisation adds < 0.1 % power.
+    band = (f >= 15) & (f <= 40)
+    accel_density = np.sqrt(pa[band].mean(axis=0)) / G0 * 1e6  # ug/sqrt(Hz), per axis
+    gyro_density = np.rad2deg(np.sqrt(pg[band].mean(axis=0)))  # deg/s/sqrt(Hz)
+    noise = rig.params.imu_noise
+    assert accel_density == pytest.approx(np.full(3, noise.accel_noise_ug_per_rthz), rel=0.2)
+    assert gyro_density == pytest.approx(np.full(3, noise.gyro_noise_dps_per_rthz), rel=0.2)
+
+
+def _free_response(trace: np.ndarray, t0_s: float) -> tuple[float, float]:
+    """Fit a damped sinusoid (plus offset and slope) to a trace after t0: (Hz, zeta)."""
+    t = np.arange(len(trace)) * 1e-3
+    sel = t > t0_s
+    tt, y = t[sel] - t0_s, trace[sel]
+
+    def model(t, a, z, w, ph, c, d):
+        return a * np.exp(-z * w * t) * np.cos(w * np.sqrt(abs(1 - z * z)) * t + ph) + c + d * t
+
+    best = None
+    for f0 in (3, 6, 10, 15, 20, 25, 30, 40):
+        try:
+            p, _ = optimize.curve_fit(
+                model, tt, y, p0=[np.abs(y).max(), 0.1, 2 * np.pi * f0, 0, 0, 0], maxfev=20000
+            )
+        except RuntimeError:
+            continue
+        residual = np.sum((model(tt, *p) - y) ** 2)
+        if best is None or residual < best[0]:
+            best = (residual, p)
+    assert best is not None
+    residual, p = best
+    assert residual < 1e-2 * np.sum((y - y.mean()) ** 2)  # the fit explains > 99 %
+    return abs(p[2]) / (2 * np.pi), abs(p[1])
+
+
+def test_tip_contact_raises_first_bending_frequency_and_damping(raw_physics):
+    raw, _ = raw_physics(LOCALISATION, [3, 3], [Condition(), Condition(contact=True)])
+    after = (LOCALISATION.commands[1].start_ms + LOCALISATION.deflate_ms + 30) * 1e-3
+    f_free, z_free = _free_response(raw.imu_rate[0, :, 1], after)
+    f_contact, z_contact = _free_response(raw.imu_rate[1, :, 1], after)
+    assert 2.0 < f_free < 10.0  # "first bending mode of a few Hz" (DESIGN 3)
+    # The object adds a 300 N/m spring and damper at the tip: the design expects a
+    # clearly stiffer and more damped response, at least 1.5x on both.
+    assert f_contact > 1.5 * f_free
+    assert z_contact > 1.5 * z_free
+    assert np.all(raw.force_n[1] > 0)  # the tip stays on the object throughout
+    assert np.all(raw.force_n[0] == 0)
+
+
+@pytest.mark.parametrize("chamber", range(1, 8))
+def test_deflating_a_punctured_chamber_moves_the_tip_less(raw_physics, chamber):
+    raw, _ = raw_physics(
+        LOCALISATION, [chamber, chamber], [Condition(), Condition({chamber: 1.06})]
+    )
+    start = int(LOCALISATION.commands[1].start_ms)
+    window = slice(start, start + 200)
+    motion = np.sqrt(np.mean(np.diff(raw.tip_x_m[:, window], axis=1) ** 2, axis=1))  # tip speed RMS
+    rotation = np.sqrt(np.mean(raw.imu_rate[:, window, 1] ** 2, axis=1))
+    # The paper's key observation: deflating an already empty chamber hardly moves the
+    # tip. Residual ringing from the inflation pulse remains, so we ask for half.
+    assert motion[1] < 0.5 * motion[0]
+    assert rotation[1] < 0.5 * rotation[0]
+
+
+def test_counts_are_int16_at_the_configured_full_scale(ideal_imu_params):
+    streams = {}
+    for fs_g, fs_dps in ((2, 250), (8, 1000)):
+        rig = SimulatedRig(
+            seed=2,
+            params=ideal_imu_params,
+            imu=ImuConfig(accel_full_scale_g=fs_g, gyro_full_scale_dps=fs_dps),
+        )
+        streams[fs_g] = rig.run(LOCALISATION, 2)
+    for fs_g, s in streams.items():
+        assert s.imu.accel_counts.dtype == np.int16 and s.imu.gyro_counts.dtype == np.int16
+        assert s.imu.accel_scale == pytest.approx(G0 * fs_g / 32768)
+    # Same physical signal, same noise draw: counts at +-8 g are a quarter of +-2 g's,
+    # to within the rounding of one count each.
+    ratio_source = streams[2].imu.accel_counts[:, 2].astype(float) / 4
+    assert np.abs(ratio_source - streams[8].imu.accel_counts[:, 2]).max() <= 1.0
+    rest = streams[2].imu.accel_counts[:150].astype(float).mean(axis=0)
+    assert np.linalg.norm(rest) == pytest.approx(16384, rel=0.005)  # 1 g at +-2 g
+
+
+def test_saturation_clips_at_int16_limits(ideal_imu_params):
+    rig = SimulatedRig(seed=2, params=ideal_imu_params, imu=ImuConfig(gyro_full_scale_dps=250))
+    stream = rig.run(Protocol(name="hard", inflate_ms=200.0), 1)  # a long pulse: a hard kick
+    assert stream.imu.gyro_counts.max() <= 32767 and stream.imu.gyro_counts.min() >= -32768
+
+
+def test_time_step_is_converged(raw_physics):
+    coarse, _ = raw_physics(LOCALISATION, [3], [Condition()])
+    fine_rig = SimulatedRig(seed=7, params=dataclasses.replace(SimulatedRig().params, dt_ms=0.25))
+    fine, _ = fine_rig.true_traces(LOCALISATION, [EpisodeRequest(LOCALISATION, 3, Condition())])
+
+    # The 1 ms default step against 0.25 ms: the pressure step of the inflation pulse
+    # and the tip's peak rate agree within 3 %.
+    def step(raw, per_ms):
+        p = raw.pressure_pa[0, :, 2]
+        return p[int(500 * per_ms)] - p[0]
+
+    assert step(coarse, 1) == pytest.approx(step(fine, 4), rel=0.03)
+    peak_c = np.abs(coarse.imu_rate[0, :, 1]).max()
+    peak_f = np.abs(fine.imu_rate[0, :, 1]).max()
+    assert peak_c == pytest.approx(peak_f, rel=0.03)
