@@ -11,7 +11,7 @@ import sys
 import typer
 
 from punctures import __version__
-from punctures.cli import reproduce, rig
+from punctures.cli import datasets, record, recordings, reproduce, rig
 from punctures.errors import PuncturesError
 
 app = typer.Typer(
@@ -23,7 +23,10 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 app.add_typer(rig.app, name="rig")
+app.add_typer(datasets.app, name="datasets")
 app.command(name="reproduce")(reproduce.reproduce)
+app.command(name="record")(record.record)
+app.add_typer(recordings.app, name="recordings")
 
 
 def _version(value: bool) -> None:

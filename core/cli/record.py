@@ -1,0 +1,94 @@
+"""`punctures record PLAN --out DIR`: run a campaign plan on a rig into MCAP files."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from punctures.cli.options import condition_from_options, echo_json
+from punctures.errors import InvalidInput
+from punctures.recorder.campaign_dir import read_manifest
+from punctures.recorder.plans import BUILTIN_PLANS, load_plan
+from punctures.recorder.runner import record_campaign
+
+
+def record(
+    plan: str = typer.Argument(
+        ..., help=f"A plan YAML file or a built-in plan: {', '.join(BUILTIN_PLANS)}."
+    ),
+    out: Path = typer.Option(
+        ..., "--out", help="Campaign folder: plan, manifest and session files."
+    ),
+    rig: str = typer.Option("sim", "--rig", help="'sim' (the simulated rig) or 'serial:PORT'."),
+    seed: int | None = typer.Option(
+        None,
+        "--seed",
+        min=0,
+        help="Seed of the simulated rig (default 0; on --resume, the campaign's).",
+    ),
+    resume: bool = typer.Option(
+        False, "--resume", help="Continue the campaign in --out in a new file."
+    ),
+    realtime: bool = typer.Option(
+        False, "--realtime", help="Pace the simulated rig at wall-clock speed, as hardware runs."
+    ),
+    puncture: list[str] = typer.Option(
+        [], "--puncture", help="CHAMBER:DIAMETER_MM for blocks that set no condition (repeatable)."
+    ),
+    contact: bool = typer.Option(
+        False, "--contact", help="Tip contact for blocks that set no condition."
+    ),
+    limit: int | None = typer.Option(
+        None, "--limit", min=1, help="Stop after this many episodes (resume later with --resume)."
+    ),
+    json: bool = typer.Option(False, "--json", help="Print a machine-readable summary on stdout."),
+) -> None:
+    """Run a campaign plan, writing one MCAP file per session into --out with the plan beside it."""
+    p = load_plan(plan)
+    if puncture or contact:
+        if not p.open_conditions:
+            raise InvalidInput(
+                "--puncture" if puncture else "--contact",
+                f"every block of plan {p.name!r} sets its own condition; drop the option or "
+                "remove `condition` from the blocks it should apply to",
+            )
+        p = p.with_condition(condition_from_options(puncture, contact))
+    else:
+        p = p.with_condition(None)
+    if seed is None:
+        manifest = read_manifest(out) if resume and out.is_dir() else None
+        seed = int(manifest["seed"]) if manifest else 0
+    result = record_campaign(
+        p,
+        out,
+        rig_spec=rig,
+        seed=seed,
+        resume=resume,
+        realtime=realtime,
+        limit=limit,
+        progress=sys.stderr,
+    )
+    summary = {
+        "folder": str(result.folder),
+        "session_file": str(result.session_file) if result.session_file else None,
+        "planned": result.planned,
+        "complete": result.done_before + result.recorded,
+        "recorded_now": result.recorded,
+        "interrupted": result.interrupted,
+        "imu_messages": result.imu_messages,
+        "elapsed_s": round(result.elapsed_s, 3),
+    }
+    if result.pace is not None:
+        summary["realtime_max_late_ms"] = round(result.pace.max_late_ms, 3)
+    if json:
+        echo_json(summary)
+    else:
+        left = result.planned - summary["complete"]
+        typer.echo(
+            f"{summary['complete']} of {result.planned} episodes complete in {result.folder}"
+            + (f"; {left} left, continue with --resume" if left else "")
+        )
+    if result.interrupted:
+        raise typer.Exit(130)

@@ -1,0 +1,32 @@
+"""`punctures recordings ...`: look at recorded sessions and campaigns."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from punctures.cli.options import echo_json
+from punctures.errors import EXIT_DAMAGED
+from punctures.recorder.check import check_path, format_report
+
+app = typer.Typer(help="Check recorded sessions and campaign folders.", no_args_is_help=True)
+
+
+@app.command()
+def check(
+    path: Path = typer.Argument(..., help="A session .mcap file or a campaign folder."),
+    json: bool = typer.Option(False, "--json", help="Print the report as JSON on stdout."),
+) -> None:
+    """Report complete and incomplete episodes, dropped or duplicated samples, gaps and rate.
+
+    Reads whole and truncated files (a truncated file is normal after a crash). Exits 1
+    when anything is damaged that no later session re-recorded.
+    """
+    report = check_path(path)
+    if json:
+        echo_json(report.to_dict())
+    else:
+        typer.echo(format_report(report))
+    if not report.ok:
+        raise typer.Exit(EXIT_DAMAGED)

@@ -1,0 +1,113 @@
+"""The severity score (paper, section IV-B): alpha from pressure, predicted from the IMU.
+
+Labels. For each episode of the severity set, t0 is the time the chamber under test
+takes, from its inflation valve opening, to come back to its initial pressure:
+
+- the initial level is the mean pressure before the inflation pulse;
+- "back" means within `tolerance_kpa` of it (default 0.5 kPa, about six times the
+  sensor's noise), searching from the pressure's peak after the pulse;
+- an intact chamber does not come back on its own: its t0 is capped at the opening of
+  the first deflation pulse (from then on the chamber is emptied on purpose), which
+  makes the cap the largest t0 and gives intact chambers alpha = 0.
+
+alpha = (log t_max - log t0) / (log t_max - log t_min), with t_max and t_min the largest
+and smallest per-diameter median t0 of the training split (the intact class and the
+2.00 mm class), clipped to [0, 1].
+
+Model. A single-layer perceptron, alpha_hat = tanh(w . z + b) clipped to [0, 1], on the
+standardised top-20 features (t-test ranking, intact against punctured, on the training
+split), fitted by regularised least squares (deterministic).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from punctures.errors import InvalidInput
+from punctures.pipeline.episodes import EpisodeSet
+from punctures.pipeline.selection import Selection, ttest_ranking
+
+
+def t0_seconds(episodes: EpisodeSet, tolerance_kpa: float = 0.5) -> np.ndarray:
+    """Per episode, the time to return to the initial pressure (capped for intact)."""
+    if episodes.pressure_kpa is None or episodes.pressure_t_s is None:
+        raise InvalidInput(
+            episodes.name or "episodes",
+            "no pressure recorded: severity labels need the severity protocol's pressure",
+        )
+    out = np.empty(len(episodes))
+    for i in range(len(episodes)):
+        t = episodes.pressure_t_s[i]
+        p = episodes.pressure_kpa[i][:, episodes.chamber[i] - 1]
+        v = episodes.valves[i]
+        start, cap_at = v.inlet_open[0], v.exhaust_open[0]
+        before = t < start
+        level = p[before].mean() if before.any() else p[0]
+        active = np.flatnonzero((t >= start) & (t < cap_at))
+        cap = cap_at - start
+        if len(active) == 0:
+            out[i] = cap
+            continue
+        peak = active[np.argmax(p[active])]
+        back = np.flatnonzero((p[peak:] <= level + tolerance_kpa) & (t[peak:] < cap_at))
+        out[i] = t[peak + back[0]] - start if len(back) else cap
+    return np.maximum(out, 1e-3)
+
+
+def alpha_from_t0(t0: np.ndarray, t_min: float, t_max: float) -> np.ndarray:
+    return np.clip((np.log(t_max) - np.log(t0)) / (np.log(t_max) - np.log(t_min)), 0.0, 1.0)
+
+
+@dataclass
+class SeverityModel:
+    """t0 scale (from training labels) and the tanh perceptron on IMU features."""
+
+    tolerance_kpa: float = 0.5
+    n_features: int = 20
+    ridge: float = 1e-3
+
+    def fit(self, features: np.ndarray, episodes: EpisodeSet) -> SeverityModel:
+        t0 = t0_seconds(episodes, self.tolerance_kpa)
+        medians = {
+            float(d): float(np.median(t0[episodes.diameter_mm == d]))
+            for d in np.unique(episodes.diameter_mm)
+        }
+        if len(medians) < 2:
+            raise InvalidInput(
+                "severity training split",
+                "needs at least two puncture diameters (intact counts as 0)",
+            )
+        self.t0_medians_ = medians
+        self.t_max_, self.t_min_ = max(medians.values()), min(medians.values())
+        alpha = alpha_from_t0(t0, self.t_min_, self.t_max_)
+        self.selection_ = ttest_ranking(features, episodes.diameter_mm > 0, self.n_features)
+        x = features[:, list(self.selection_.indices)]
+        self.mean_ = x.mean(axis=0)
+        scale = x.std(axis=0)
+        self.scale_ = np.where(scale > 0, scale, 1.0)
+        z = (x - self.mean_) / self.scale_
+
+        def residuals(params: np.ndarray) -> np.ndarray:
+            pred = np.tanh(z @ params[:-1] + params[-1])
+            return np.concatenate([pred - alpha, np.sqrt(self.ridge) * params[:-1]])
+
+        start = np.zeros(z.shape[1] + 1)
+        fit = optimize.least_squares(residuals, start, method="trf", x_scale="jac")
+        self.coef_, self.intercept_ = fit.x[:-1], float(fit.x[-1])
+        self.train_alpha_ = alpha
+        return self
+
+    def labels(self, episodes: EpisodeSet) -> np.ndarray:
+        """alpha labels of episodes with pressure, on the training split's t0 scale."""
+        return alpha_from_t0(t0_seconds(episodes, self.tolerance_kpa), self.t_min_, self.t_max_)
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        z = (features[:, list(self.selection_.indices)] - self.mean_) / self.scale_
+        return np.clip(np.tanh(z @ self.coef_ + self.intercept_), 0.0, 1.0)
+
+    @property
+    def selection(self) -> Selection:
+        return self.selection_

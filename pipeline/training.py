@@ -1,0 +1,132 @@
+"""Training: features of the Dataset 1 training split, selections, detectors, thresholds.
+
+Detectors are fitted on the working episodes of the training split only. For each
+feature selection (the paper's t-test ranking and the working-only one) each detector
+on the sixty features is trained once; the response-ratio detector uses its own two
+features. The deployable threshold of every detector is the `quantile` of out-of-fold
+scores of the working training episodes (`folds`-fold, stratified by chamber).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from sklearn.model_selection import StratifiedKFold
+
+from punctures.errors import InvalidInput
+from punctures.pipeline.detectors import DETECTORS, Detector, ResponseRatioDetector
+from punctures.pipeline.episodes import EpisodeSet
+from punctures.pipeline.features import FeatureConventions, extract
+from punctures.pipeline.response import response_ratios
+from punctures.pipeline.selection import Selection, ttest_ranking, working_only_selection
+from punctures.pipeline.signals import Preparation, segments
+from punctures.pipeline.thresholds import deployable_threshold
+
+PAPER_DETECTORS = ("ocsvm", "iforest", "autoencoder")
+SELECTIONS = ("ttest", "working-only")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that shapes the trained models; recorded in their cards."""
+
+    preparation: Preparation = field(default_factory=Preparation)
+    conventions: FeatureConventions = field(default_factory=FeatureConventions)
+    n_features: int = 20
+    detectors: tuple[str, ...] = (*PAPER_DETECTORS, ResponseRatioDetector.name)
+    selections: tuple[str, ...] = SELECTIONS
+    folds: int = 5
+    quantile: float = 0.99
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in self.detectors:
+            if name not in DETECTORS:
+                raise InvalidInput(
+                    "detectors", f"unknown detector {name!r}; known: {', '.join(DETECTORS)}"
+                )
+        for name in self.selections:
+            if name not in SELECTIONS:
+                raise InvalidInput(
+                    "selections", f"unknown selection {name!r}; known: {', '.join(SELECTIONS)}"
+                )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class TrainedDetector:
+    """A fitted detector, the features it reads and its deployable threshold."""
+
+    key: str  # "autoencoder/ttest", "response-ratio"
+    detector: Detector
+    feature_set: str  # "paper60" (with `selection`) or "response"
+    selection: Selection | None
+    threshold: float  # the deployable rule's threshold
+
+    def inputs(self, paper60: np.ndarray, response: np.ndarray) -> np.ndarray:
+        if self.feature_set == "response":
+            return response
+        assert self.selection is not None
+        return paper60[:, list(self.selection.indices)]
+
+
+def paper_features(episodes: EpisodeSet, config: TrainConfig) -> np.ndarray:
+    seg, mask = segments(episodes, config.preparation)
+    return extract(seg, mask, config.conventions)
+
+
+def make_detector(name: str, seed: int) -> Detector:
+    cls = DETECTORS[name]
+    if name == "iforest":
+        return cls(random_state=seed)
+    if name == "autoencoder":
+        return cls(seed=seed)
+    return cls()
+
+
+def _fit_with_threshold(
+    name: str, X: np.ndarray, chambers: np.ndarray, config: TrainConfig
+) -> tuple[Detector, float]:
+    folds = StratifiedKFold(n_splits=config.folds, shuffle=True, random_state=config.seed)
+    oof = np.empty(len(X))
+    for fit_idx, held_idx in folds.split(X, chambers):
+        oof[held_idx] = (
+            make_detector(name, config.seed)
+            .fit(X[fit_idx], np.zeros(len(fit_idx), bool))
+            .decision_function(X[held_idx])
+        )
+    detector = make_detector(name, config.seed).fit(X, np.zeros(len(X), bool))
+    return detector, deployable_threshold(oof, config.quantile)
+
+
+def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetector]:
+    """Fit every configured detector on the working episodes of `train`."""
+    working = ~train.is_punctured
+    if working.sum() < 2 * config.folds:
+        raise InvalidInput(
+            train.name or "training split",
+            f"needs at least {2 * config.folds} working episodes, has {int(working.sum())}",
+        )
+    features = paper_features(train, config)
+    selections: dict[str, Selection] = {}
+    for name in config.selections:
+        if name == "ttest":
+            selections[name] = ttest_ranking(features, train.is_punctured, config.n_features)
+        else:
+            selections[name] = working_only_selection(features[working], config.n_features)
+    chambers = train.chamber[working]
+    out: list[TrainedDetector] = []
+    for name in config.detectors:
+        if name == ResponseRatioDetector.name:
+            X = response_ratios(train.subset(working), config.preparation)
+            det, thr = _fit_with_threshold(name, X, chambers, config)
+            out.append(TrainedDetector(name, det, "response", None, thr))
+            continue
+        for sel_name, sel in selections.items():
+            X = features[working][:, list(sel.indices)]
+            det, thr = _fit_with_threshold(name, X, chambers, config)
+            out.append(TrainedDetector(f"{name}/{sel_name}", det, "paper60", sel, thr))
+    return out

@@ -1,0 +1,207 @@
+"""A campaign folder: the plan, the campaign's identity and its session files.
+
+    DIR/plan.yaml          the plan as run, every default filled in
+    DIR/campaign.yaml      identity: plan name and sha256, seed, rig, planned episodes
+    DIR/session-0001.mcap  one file per recording session, numbered in order
+
+The identity decides whether a folder "holds this campaign": same plan content, same
+seed, same rig. Resume rule: the complete episodes across all sessions must be episodes
+0..k-1 of the plan, each exactly once with the plan's labels; recording continues at
+episode k in a new session file. Anything else is damage and is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from punctures.errors import DamagedData, InvalidInput, PuncturesError
+from punctures.recorder import mcap_format as fmt
+from punctures.recorder.plans import Plan, PlannedEpisode
+from punctures.recorder.session_reader import read_session
+from punctures.yamlio import dump_yaml, load_yaml
+
+MANIFEST = "campaign.yaml"
+PLAN_FILE = "plan.yaml"
+MANIFEST_FORMAT = "punctures-campaign/1"
+
+
+class RecordingError(PuncturesError):
+    """The recording cannot go on: folder not writable, disk full. Exit 2."""
+
+
+@dataclass(frozen=True)
+class Identity:
+    plan: str
+    plan_sha256: str
+    seed: int
+    rig: str
+    episodes: int
+
+    @property
+    def campaign_id(self) -> str:
+        text = f"{self.plan_sha256}|{self.seed}|{self.rig}"
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": MANIFEST_FORMAT,
+            "plan": self.plan,
+            "plan_sha256": self.plan_sha256,
+            "seed": self.seed,
+            "rig": self.rig,
+            "episodes": self.episodes,
+            "campaign_id": self.campaign_id,
+        }
+
+
+def identity_of(plan: Plan, seed: int, rig: str) -> Identity:
+    return Identity(plan.name, plan.sha256(), seed, rig, plan.count)
+
+
+def session_files(folder: Path) -> list[Path]:
+    return sorted(folder.glob(fmt.SESSION_GLOB))
+
+
+def read_manifest(folder: Path) -> dict[str, Any] | None:
+    path = folder / MANIFEST
+    if not path.exists():
+        return None
+    data = load_yaml(path)
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        raise DamagedData(f"{path}: not a campaign manifest ({MANIFEST_FORMAT})")
+    return data
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def complete_episodes(folder: Path) -> dict[int, tuple[Path, dict[str, Any]]]:
+    """Complete episodes of every session: id -> (file, labels). Duplicates are damage."""
+    out: dict[int, tuple[Path, dict[str, Any]]] = {}
+    for path in session_files(folder):
+        for ep in read_session(path).episodes:
+            if not ep.complete:
+                continue
+            if ep.episode_id in out:
+                raise DamagedData(
+                    f"episode {ep.episode_id} is complete in both {out[ep.episode_id][0].name} "
+                    f"and {path.name}; run `punctures recordings check {folder}`"
+                )
+            out[ep.episode_id] = (path, ep.labels)
+    return out
+
+
+def labels_match(planned: PlannedEpisode, labels: dict[str, Any]) -> list[str]:
+    """Names of labels that differ from the plan (empty when they agree)."""
+    from punctures.recorder.session import episode_labels
+
+    expected = episode_labels(planned, labels.get("rig_id", ""), labels.get("campaign", ""))
+    return [k for k, v in expected.items() if k != "rig_id" and labels.get(k) != v]
+
+
+@dataclass
+class CampaignState:
+    folder: Path
+    identity: Identity
+    done: int  # episodes 0..done-1 are complete
+    next_session: int
+    last_end_ns: int | None = None  # rig clock at the end of episode done-1
+
+
+def prepare(folder: Path, plan: Plan, seed: int, rig: str, resume: bool) -> CampaignState:
+    """Create or reopen the campaign folder; refuse one that holds something else."""
+    ident = identity_of(plan, seed, rig)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RecordingError(
+            f"--out {folder}: cannot create the folder ({err.strerror}); choose a folder you can write"
+        ) from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise RecordingError(
+            f"--out {folder}: the folder is not writable; choose one you can write"
+        )
+    manifest = read_manifest(folder)
+    if manifest is None:
+        if any(folder.iterdir()):
+            raise InvalidInput(
+                "--out",
+                f"{folder} is not empty and holds no campaign; choose an empty or new folder",
+            )
+        if resume:
+            raise InvalidInput("--resume", f"{folder} holds no campaign to resume; drop --resume")
+        try:
+            _atomic_write(folder / PLAN_FILE, plan.to_yaml())
+            _atomic_write(folder / MANIFEST, dump_yaml(ident.to_dict()))
+        except OSError as err:
+            raise RecordingError(f"--out {folder}: cannot write ({err.strerror})") from None
+        return CampaignState(folder, ident, 0, 1)
+    theirs = (
+        f"plan {manifest.get('plan')!r}, seed {manifest.get('seed')}, rig {manifest.get('rig')}"
+    )
+    if manifest.get("campaign_id") != ident.campaign_id:
+        what = "plan" if manifest.get("plan_sha256") != ident.plan_sha256 else "seed or rig"
+        raise InvalidInput(
+            "--out",
+            f"{folder} holds a different campaign ({theirs}; the {what} differs); "
+            "choose another folder, or the same plan, --seed and --rig to resume it",
+        )
+    complete = complete_episodes(folder)
+    episodes = plan.episodes()
+    done = 0
+    while done in complete:
+        done += 1
+    stray = sorted(set(complete) - set(range(done)))
+    if stray:
+        raise DamagedData(
+            f"{folder}: episodes {stray[:5]} are complete but episode {done} is not; the "
+            "campaign cannot be resumed in order; run `punctures recordings check` on it"
+        )
+    for eid in range(done):
+        bad = labels_match(episodes[eid], complete[eid][1])
+        if bad:
+            raise DamagedData(
+                f"{complete[eid][0]}: episode {eid} is labelled differently from the plan "
+                f"({', '.join(bad)}); run `punctures recordings check {folder}`"
+            )
+    if not resume:
+        raise InvalidInput(
+            "--out",
+            f"{folder} already holds this campaign ({done} of {ident.episodes} episodes); "
+            "add --resume to continue it, or choose another folder",
+        )
+    sessions = session_files(folder)
+    last = max((_session_number(p) for p in sessions), default=0)
+    last_end = int(complete[done - 1][1]["end_ns"]) if done else None
+    return CampaignState(folder, ident, done, last + 1, last_end)
+
+
+def _session_number(path: Path) -> int:
+    try:
+        return int(path.stem.split("-")[1])
+    except (IndexError, ValueError):
+        return 0
+
+
+def session_path(folder: Path, number: int) -> Path:
+    return folder / f"session-{number:04d}.mcap"
+
+
+def load_folder_plan(folder: Path) -> dict[str, Any] | None:
+    """The plan saved beside the recordings, as data (None when there is none)."""
+    path = folder / PLAN_FILE
+    if not path.exists():
+        return None
+    return yaml.safe_load(path.read_text("utf-8"))

@@ -1,0 +1,278 @@
+"""`punctures recordings check`: is a recording whole, and if not, what is lost.
+
+Per file: whether it ends with its summary (a file cut by a crash does not, which is
+normal and not damage by itself), complete and incomplete episodes, dropped and
+duplicated samples per channel by sequence number, IMU rate and timing gaps inside
+episodes. Per campaign folder: planned against complete episodes, episodes complete in
+two files, labels that differ from the plan, and incomplete episodes that a later session
+re-recorded (superseded: not damage). Damage is anything that loses or corrupts data that
+is not recorded again elsewhere; the command then exits 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from punctures.errors import InvalidInput
+from punctures.recorder import mcap_format as fmt
+from punctures.recorder.campaign_dir import MANIFEST, read_manifest, session_files
+from punctures.recorder.session_reader import SessionRead, read_session
+
+GAP_FACTOR = 1.5  # an IMU interval longer than this many periods inside an episode is a gap
+
+
+@dataclass
+class ChannelReport:
+    messages: int
+    dropped: int  # sequence numbers skipped
+    duplicated: int  # sequence numbers seen again or going back
+
+
+@dataclass
+class FileReport:
+    file: str
+    whole: bool  # has its summary and footer
+    note: str | None  # why the scan stopped, when it did
+    episodes_complete: list[int]
+    episodes_incomplete: dict[int, str]  # id -> why
+    channels: dict[str, ChannelReport]
+    imu_rate_hz: float | None
+    imu_gaps: int
+    problems: list[str] = field(default_factory=list)  # damage found in this file
+
+
+@dataclass
+class CampaignReport:
+    planned: int | None
+    complete: int
+    missing: list[int]
+    duplicated: list[int]
+    superseded: list[int]  # incomplete in one file, complete in another
+    label_mismatches: dict[int, list[str]]
+
+
+@dataclass
+class CheckReport:
+    path: str
+    files: list[FileReport]
+    campaign: CampaignReport | None
+    damaged: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.damaged
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"path": self.path, "ok": self.ok, **asdict(self)}
+
+
+def _sequence(seq: np.ndarray) -> tuple[int, int]:
+    if len(seq) < 2:
+        return 0, 0
+    d = np.diff(seq.astype(np.int64))
+    return int(np.sum(d[d > 1] - 1)), int(np.sum(d <= 0))
+
+
+def check_file(path: Path) -> tuple[FileReport, SessionRead]:
+    s = read_session(path)
+    scan = s.scan
+    problems = list(s.problems)
+    if (scan.problem and scan.has_summary) or (
+        scan.problem and "cut" not in scan.problem and "truncated" not in scan.problem
+    ):
+        problems.append(scan.problem)
+    if fmt.METADATA_SESSION not in scan.metadata and scan.size > 8:
+        problems.append("no punctures.session metadata: not a punctures recording")
+    channels: dict[str, ChannelReport] = {}
+    for ch in scan.channels.values():
+        data = scan.messages.get(ch.id)
+        if ch.topic == fmt.TOPIC_EPISODES:
+            continue
+        seq = data.sequence if data is not None else np.zeros(0, np.uint32)
+        if ch.topic == fmt.TOPIC_VALVES:  # numbered per episode, not a sensor sequence
+            channels[ch.topic] = ChannelReport(len(seq), 0, 0)
+            continue
+        dropped, dup = _sequence(seq)
+        channels[ch.topic] = ChannelReport(len(seq), dropped, dup)
+        if dropped:
+            problems.append(f"{ch.topic}: {dropped} samples dropped (sequence numbers skipped)")
+        if dup:
+            problems.append(f"{ch.topic}: {dup} samples duplicated or out of order")
+    rate, gaps = None, 0
+    imu = scan.topic(fmt.TOPIC_IMU)
+    if imu is not None and len(imu) > 1 and s.episodes:
+        t = np.sort(imu.log_time)
+        starts = np.array([e.labels["start_ns"] for e in s.episodes], np.int64)
+        ends = np.array([e.labels["end_ns"] for e in s.episodes], np.int64)
+        o = np.argsort(starts)
+        starts, ends = starts[o], ends[o]
+        idx = np.searchsorted(starts, t, "right") - 1
+        inside = (idx >= 0) & (t <= ends[np.clip(idx, 0, None)])
+        same = inside[:-1] & inside[1:] & (idx[:-1] == idx[1:])
+        dt = np.diff(t)[same]
+        if len(dt):
+            period = float(np.median(dt))
+            rate = 1e9 / period if period > 0 else None
+            nominal = scan.channels[
+                next(c for c, ch in scan.channels.items() if ch.topic == fmt.TOPIC_IMU)
+            ].metadata.get("rate_hz")
+            ref = 1e9 / float(nominal) if nominal else period
+            gaps = int(np.sum(dt > GAP_FACTOR * ref))
+            if gaps:
+                problems.append(
+                    f"/imu: {gaps} timing gaps inside episodes (> {GAP_FACTOR} periods)"
+                )
+    incomplete: dict[int, str] = {}
+    for e in s.episodes:
+        if e.end is None:
+            incomplete[e.episode_id] = "no closing boundary (cut while recording)"
+        elif e.problems:
+            incomplete[e.episode_id] = "; ".join(e.problems)
+    report = FileReport(
+        file=str(path),
+        whole=scan.has_summary,
+        note=scan.problem,
+        episodes_complete=[e.episode_id for e in s.episodes if e.complete],
+        episodes_incomplete=incomplete,
+        channels=channels,
+        imu_rate_hz=round(rate, 3) if rate else None,
+        imu_gaps=gaps,
+        problems=problems,
+    )
+    return report, s
+
+
+def check_path(path: str | Path) -> CheckReport:
+    """Check one session file or a whole campaign folder."""
+    p = Path(path)
+    if p.is_file():
+        report, _ = check_file(p)
+        damaged = [f"{p.name}: {x}" for x in report.problems]
+        damaged += [
+            f"{p.name}: episode {i} is damaged: {why}"
+            for i, why in report.episodes_incomplete.items()
+        ]
+        return CheckReport(str(p), [report], None, damaged)
+    if not p.is_dir():
+        raise InvalidInput(
+            "PATH", f"{p} does not exist; give a session .mcap file or a campaign folder"
+        )
+    files = session_files(p)
+    manifest = read_manifest(p) if (p / MANIFEST).exists() else None
+    if not files and manifest is None:
+        raise InvalidInput("PATH", f"{p} holds no recordings (no {fmt.SESSION_GLOB} files)")
+    reports: list[FileReport] = []
+    damaged: list[str] = []
+    complete_in: dict[int, list[str]] = {}
+    labels: dict[int, dict[str, Any]] = {}
+    incomplete_in: dict[int, list[tuple[str, str]]] = {}
+    for f in files:
+        r, s = check_file(f)
+        reports.append(r)
+        damaged += [f"{f.name}: {x}" for x in r.problems]
+        for e in s.episodes:
+            if e.complete:
+                complete_in.setdefault(e.episode_id, []).append(f.name)
+                labels[e.episode_id] = e.labels
+        for i, why in r.episodes_incomplete.items():
+            incomplete_in.setdefault(i, []).append((f.name, why))
+    duplicated = sorted(i for i, names in complete_in.items() if len(names) > 1)
+    for i in duplicated:
+        damaged.append(
+            f"episode {i} is complete in more than one file: {', '.join(complete_in[i])}"
+        )
+    superseded = sorted(i for i in incomplete_in if i in complete_in)
+    for i, items in sorted(incomplete_in.items()):
+        if i not in complete_in:
+            for name, why in items:
+                damaged.append(f"{name}: episode {i} is damaged: {why}")
+    planned = int(manifest["episodes"]) if manifest else None
+    mismatches: dict[int, list[str]] = {}
+    missing: list[int] = []
+    if manifest is not None:
+        mismatches = _label_mismatches(p, labels)
+        for i, fields in sorted(mismatches.items()):
+            damaged.append(
+                f"episode {i} is labelled differently from the plan: {', '.join(fields)}"
+            )
+        missing = [i for i in range(planned or 0) if i not in complete_in]
+    campaign = CampaignReport(
+        planned, len(complete_in), missing, duplicated, superseded, mismatches
+    )
+    return CheckReport(str(p), reports, campaign, damaged)
+
+
+def _label_mismatches(folder: Path, labels: dict[int, dict[str, Any]]) -> dict[int, list[str]]:
+    from punctures.recorder.campaign_dir import PLAN_FILE, labels_match
+    from punctures.recorder.plans import parse_plan
+    from punctures.yamlio import load_yaml
+
+    plan = parse_plan(load_yaml(folder / PLAN_FILE), str(folder / PLAN_FILE))
+    episodes = plan.episodes()
+    out: dict[int, list[str]] = {}
+    for i, lab in labels.items():
+        if i >= len(episodes):
+            out[i] = ["episode_id (beyond the plan)"]
+            continue
+        bad = labels_match(episodes[i], lab)
+        if bad:
+            out[i] = bad
+    return out
+
+
+def format_report(r: CheckReport) -> str:
+    """The human-readable report."""
+    lines: list[str] = []
+    for f in r.files:
+        state = "whole" if f.whole else f"cut ({f.note})"
+        lines.append(f"{Path(f.file).name}: {state}")
+        lines.append(
+            f"  episodes: {len(f.episodes_complete)} complete, {len(f.episodes_incomplete)} incomplete"
+            + (f" (ids {_ids(f.episodes_complete)})" if f.episodes_complete else "")
+        )
+        for i, why in f.episodes_incomplete.items():
+            lines.append(f"  episode {i} incomplete: {why}")
+        for topic, c in f.channels.items():
+            lines.append(
+                f"  {topic}: {c.messages} messages, {c.dropped} dropped, {c.duplicated} duplicated"
+            )
+        if f.imu_rate_hz:
+            lines.append(
+                f"  IMU rate {f.imu_rate_hz:g} Hz, {f.imu_gaps} timing gaps inside episodes"
+            )
+    c = r.campaign
+    if c is not None:
+        planned = "?" if c.planned is None else str(c.planned)
+        lines.append(f"campaign: {c.complete} of {planned} planned episodes complete")
+        if c.missing:
+            lines.append(
+                f"  not recorded yet: {len(c.missing)} (from episode {c.missing[0]}; resume with --resume)"
+            )
+        if c.superseded:
+            lines.append(f"  re-recorded after a cut: episodes {_ids(c.superseded)}")
+    if r.damaged:
+        lines.append("DAMAGED:")
+        lines += [f"  {d}" for d in r.damaged]
+    else:
+        lines.append("ok: nothing damaged")
+    return "\n".join(lines)
+
+
+def _ids(ids: list[int]) -> str:
+    """Compact ranges: 0-4, 7, 9-12."""
+    if not ids:
+        return ""
+    s = sorted(ids)
+    parts, start, prev = [], s[0], s[0]
+    for x in [*s[1:], None]:
+        if x is not None and x == prev + 1:
+            prev = x
+            continue
+        parts.append(f"{start}-{prev}" if prev > start else str(start))
+        if x is not None:
+            start = prev = x
+    return ", ".join(parts)

@@ -1,0 +1,247 @@
+"""Running a campaign plan on a rig into a campaign folder (`punctures record`).
+
+Block by block: on a rig that needs an operator the block's prompt is shown and the
+recorder waits for Enter; on the simulated rig the condition is applied at once. Each
+episode is written as soon as the rig returns it (`session.SessionWriter`).
+
+Ctrl-C: the first finishes the episode in flight (the simulator has its data already)
+and closes the file properly; a second discards the episode in flight and closes.
+A write error (full disk) keeps every whole episode and ends with one error line.
+"""
+
+from __future__ import annotations
+
+import errno
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+from punctures import __version__
+from punctures.recorder.campaign_dir import (
+    PLAN_FILE,
+    CampaignState,
+    RecordingError,
+    prepare,
+    session_path,
+)
+from punctures.recorder.plans import Plan
+from punctures.recorder.rig import EpisodeRequest, Rig
+from punctures.recorder.rigs import open_rig
+from punctures.recorder.session import Pacer, PaceStats, SessionInfo, SessionWriter
+
+
+@dataclass
+class RecordResult:
+    folder: Path
+    session_file: Path | None
+    planned: int
+    done_before: int
+    recorded: int
+    interrupted: bool
+    imu_messages: int
+    elapsed_s: float
+    pace: PaceStats | None = None
+    complete: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.complete = self.done_before + self.recorded == self.planned
+
+
+class Progress:
+    """Episodes done, rate and time left on stderr: one updating line on a terminal,
+    a line every few seconds otherwise (logs, CI)."""
+
+    def __init__(self, total: int, done: int, stream: TextIO) -> None:
+        self.total, self.start_done, self.stream = total, done, stream
+        self.t0 = time.monotonic()
+        self.last = 0.0
+        self.tty = stream.isatty()
+
+    def update(self, done: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self.last < (0.25 if self.tty else 5.0):
+            return
+        self.last = now
+        n = done - self.start_done
+        rate = n / max(now - self.t0, 1e-9)
+        left = (self.total - done) / rate if rate > 0 else float("inf")
+        eta = f"{left:,.0f} s left" if left != float("inf") else "time left unknown"
+        line = f"recorded {done}/{self.total} episodes, {rate:.1f} episodes/s, {eta}"
+        self.stream.write(("\r" + line + "   ") if self.tty else line + "\n")
+        if force and self.tty:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+class StopFlag:
+    """SIGINT handling: first press asks to stop after the episode in flight, second
+    raises KeyboardInterrupt (the episode in flight is discarded)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old: object = None
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        sys.stderr.write("\nstopping after the episode in flight (Ctrl-C again to discard it)\n")
+
+    def __enter__(self) -> StopFlag:
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)  # type: ignore[arg-type]
+
+
+def make_rig(
+    spec: str, seed: int, first_episode: int, realtime: bool, last_end_ns: int | None = None
+) -> Rig:
+    """The rig for `--rig`; the simulated one starts at the campaign's next episode, with
+    its clock where the last complete episode left it, so a resumed campaign records the
+    same episodes, bit for bit, as an unbroken one."""
+    if spec == "sim":
+        from punctures.recorder.sim import SimParams, SimulatedRig
+
+        clock = 0 if last_end_ns is None else last_end_ns + round(SimParams().inter_episode_s * 1e9)
+        # small batches in real time: the first episode must not wait for 1024 others
+        return SimulatedRig(
+            seed=seed,
+            first_episode=first_episode,
+            clock_ns=clock,
+            batch_size=4 if realtime else 256,
+        )
+    return open_rig(spec, seed=seed)
+
+
+def _disk_error(err: OSError, path: Path, written: int, done: int) -> RecordingError:
+    what = "the disk is full" if err.errno == errno.ENOSPC else f"cannot write ({err.strerror})"
+    return RecordingError(
+        f"{path}: {what}; the {done + written} complete episodes are kept, "
+        "free space or fix the folder and run the same command with --resume"
+    )
+
+
+def record_campaign(
+    plan: Plan,
+    out: Path,
+    *,
+    rig_spec: str = "sim",
+    seed: int = 0,
+    resume: bool = False,
+    realtime: bool = False,
+    progress: TextIO | None = None,
+    confirm: Callable[[str], None] | None = None,
+    limit: int | None = None,
+) -> RecordResult:
+    """Record `plan` into `out` (created, or resumed with `resume`). See module docstring.
+
+    `limit` stops after that many episodes (tests and benchmarks); `confirm` waits for the
+    operator on rigs that need one (default: `input()`).
+    """
+    state: CampaignState = prepare(out, plan, seed, rig_spec, resume)
+    episodes = plan.episodes()
+    total = len(episodes)
+    t0 = time.monotonic()
+    if state.done == total:
+        if progress:
+            progress.write(
+                f"campaign {plan.name} in {out} is already complete ({total} episodes)\n"
+            )
+        return RecordResult(out, None, total, total, 0, False, 0, 0.0)
+    todo = episodes[state.done :]
+    if limit is not None:
+        todo = todo[:limit]
+    rig = make_rig(rig_spec, seed, state.done, realtime, state.last_end_ns)
+    desc = rig.describe()
+    path = session_path(out, state.next_session)
+    info = SessionInfo(
+        campaign=plan.name,
+        campaign_id=state.identity.campaign_id,
+        plan_sha256=state.identity.plan_sha256,
+        plan_yaml=(out / PLAN_FILE).read_text("utf-8"),
+        session=state.next_session,
+        first_episode=state.done,
+        planned_episodes=total,
+        seed=seed,
+        rig=rig_spec,
+        realtime=realtime,
+        software_version=__version__,
+    )
+    try:
+        writer = SessionWriter(
+            path,
+            info,
+            desc,
+            with_pressure=any(e.protocol.record_pressure for e in todo),
+            with_force=any(e.condition.contact for e in todo),
+        )
+    except OSError as err:
+        rig.close()
+        raise _disk_error(err, path, 0, state.done) from None
+    bar = Progress(total, state.done, progress) if progress else None
+    stop = StopFlag()
+    pacer = Pacer(stop_requested=lambda: stop.requested) if realtime else None
+    interrupted = False
+    try:
+        with stop, rig:
+            i = 0
+            while i < len(todo) and not stop.requested:
+                block = todo[i].block
+                group = [e for e in todo[i:] if e.block == block]
+                _announce(plan, block, rig, progress, confirm)
+                requests = [EpisodeRequest(e.protocol, e.chamber, e.condition) for e in group]
+                for ep, stream in zip(group, rig.run_many(requests), strict=False):
+                    writer.write_episode(stream, ep, pacer)
+                    if bar:
+                        bar.update(state.done + writer.episodes_written)
+                    if stop.requested:
+                        break
+                i += len(group) if not stop.requested else 0
+            interrupted = stop.requested
+    except KeyboardInterrupt:
+        interrupted = True
+    except OSError as err:
+        writer.abandon()
+        raise _disk_error(err, path, writer.episodes_written, state.done) from None
+    except BaseException:
+        writer.abandon()
+        raise
+    try:
+        writer.close()
+    except OSError as err:
+        writer.abandon()
+        raise _disk_error(err, path, writer.episodes_written, state.done) from None
+    if bar:
+        bar.update(state.done + writer.episodes_written, force=True)
+    return RecordResult(
+        out,
+        path,
+        total,
+        state.done,
+        writer.episodes_written,
+        interrupted,
+        writer.imu_messages,
+        time.monotonic() - t0,
+        pacer.stats if pacer else None,
+    )
+
+
+def _announce(
+    plan: Plan, block: int, rig: Rig, progress: TextIO | None, confirm: Callable[[str], None] | None
+) -> None:
+    """Show the block's operator prompt; wait for the operator only on a real rig."""
+    b = plan.blocks[block]
+    head = f"block {block + 1}/{len(plan.blocks)} '{b.name}': {b.prompt}"
+    if rig.needs_operator:
+        (confirm or (lambda text: input(text + " ")))(head)
+    elif progress:
+        progress.write(f"{head} [simulated rig: condition applied, not waiting]\n")

@@ -1,0 +1,352 @@
+"""Writing one recording session: labelled episodes from a rig into one MCAP file.
+
+An episode goes to the file as: a `BEGIN` boundary on `/episodes` (all labels) at its
+start time, its samples and valve events in time order, and an `END` boundary (the same
+labels plus how many messages of each kind the episode holds) at its end time. The END is
+the closing boundary: an episode counts only when it is on disk.
+
+Flushing: in fast mode an episode is one chunk, written when the episode is complete. In
+real-time mode messages are released at their rig time (10 ms ticks, as a serial link
+delivers them) and a chunk is written at least every `flush_interval_s` and at the END, so
+a crash loses less than that of the episode in flight, never a closed episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from punctures.recorder import mcap_format as fmt
+from punctures.recorder import messages as msg
+from punctures.recorder.mcap_writer import (
+    McapWriter,
+    MessageBatch,
+    channel_counts,
+    encode_message,
+    encode_messages,
+)
+from punctures.recorder.plans import PlannedEpisode
+from punctures.recorder.rig import RigDescription
+from punctures.recorder.streams import EpisodeStream
+
+FLUSH_INTERVAL_S = 0.5  # "at least once a second", with margin for a late tick
+TICK_S = 0.010
+# The MPU-6050 FIFO holds 1024 bytes, 85 accel+gyro samples: at 1 kHz a host that reads
+# later than 85 ms loses samples on real hardware. Real-time runs report their worst tick.
+FIFO_MS_AT_1KHZ = 85.0
+
+
+@dataclass(frozen=True)
+class SessionInfo:
+    """Facts about the session stored as the `punctures.session` metadata record."""
+
+    campaign: str
+    campaign_id: str
+    plan_sha256: str
+    plan_yaml: str
+    session: int
+    first_episode: int
+    planned_episodes: int
+    seed: int
+    rig: str
+    realtime: bool
+    software_version: str
+
+
+@dataclass
+class PaceStats:
+    """How well real-time pacing kept up (the worst lateness of a 10 ms tick)."""
+
+    ticks: int = 0
+    max_late_ms: float = 0.0
+    late_ticks: int = 0  # later than the IMU FIFO would hold on hardware
+
+
+@dataclass
+class Pacer:
+    """Maps the rig clock onto the wall clock, fixed at the first message released."""
+
+    stop_requested: Callable[[], bool] = lambda: False
+    stats: PaceStats = field(default_factory=PaceStats)
+    _wall0: float | None = None
+    _rig0: int = 0
+
+    def due(self, rig_ns: int) -> float:
+        if self._wall0 is None:
+            self._wall0, self._rig0 = time.monotonic(), rig_ns
+        return self._wall0 + (rig_ns - self._rig0) * 1e-9
+
+
+def episode_labels(ep: PlannedEpisode, rig_id: str, campaign: str) -> dict[str, Any]:
+    """The labels of DESIGN section 5, as EpisodeBoundary fields."""
+    punctures = ep.condition.punctures
+    return {
+        "episode_id": ep.episode_id,
+        "campaign": campaign,
+        "protocol": ep.protocol.name,
+        "chamber": ep.chamber,
+        "state": ep.state,
+        "puncture_diameter_mm": ep.diameter_mm,
+        "failed_chambers": list(punctures),
+        "failed_diameters_mm": list(punctures.values()),
+        "contact": ep.condition.contact,
+        "rig_id": rig_id,
+        "repetition": ep.repetition,
+        "block": ep.block,
+        "block_name": ep.block_name,
+        "protocol_json": json.dumps(ep.protocol.to_dict(), sort_keys=True),
+    }
+
+
+class SessionWriter:
+    """One session's MCAP file: metadata first, then whole episodes (module docstring)."""
+
+    def __init__(
+        self,
+        path: Path,
+        info: SessionInfo,
+        rig: RigDescription,
+        *,
+        with_pressure: bool,
+        with_force: bool,
+    ) -> None:
+        self.path = path
+        self.info = info
+        self.rig = rig
+        self.episodes_written = 0
+        self.imu_messages = 0
+        self.writer = McapWriter(path, library=f"{fmt.LIBRARY_PREFIX} {info.software_version}")
+        w = self.writer
+        schema = msg.schema_data(rig.n_chambers)
+        self._layout_pressure = msg.pressure_layout(rig.n_chambers)
+
+        def channel(topic: str, name: str, meta: dict[str, str]) -> int:
+            sid = w.add_schema(name, "protobuf", schema)
+            return w.add_channel(topic, sid, "protobuf", meta)
+
+        imu = rig.imu
+        self.ch_episodes = channel(
+            fmt.TOPIC_EPISODES, f"{msg.PACKAGE}.EpisodeBoundary", {"role": "episode boundaries"}
+        )
+        self.ch_imu = channel(
+            fmt.TOPIC_IMU,
+            msg.IMU.full_name,
+            {
+                "sensor": "MPU-6050",
+                "rate_hz": f"{imu.rate_hz:g}",
+                "accel_full_scale_g": str(imu.accel_full_scale_g),
+                "gyro_full_scale_dps": str(imu.gyro_full_scale_dps),
+                "dlpf_hz": str(imu.dlpf_hz),
+                "frame": "sensor",
+                "units": "counts; accel_scale m/s^2 per count, gyro_scale rad/s per count",
+            },
+        )
+        self.ch_valves = channel(fmt.TOPIC_VALVES, msg.VALVE.full_name, {"units": "events"})
+        self.ch_pressure = (
+            channel(
+                fmt.TOPIC_PRESSURE,
+                self._layout_pressure.full_name,
+                {
+                    "rate_hz": f"{rig.pressure_rate_hz:g}",
+                    "chambers": str(rig.n_chambers),
+                    "units": "counts; kPa gauge = (counts - offset_counts) * scale_kpa",
+                },
+            )
+            if with_pressure and rig.has_pressure
+            else None
+        )
+        self.ch_force = (
+            channel(
+                fmt.TOPIC_FORCE,
+                msg.FORCE.full_name,
+                {
+                    "rate_hz": f"{rig.force_rate_hz:g}",
+                    "units": "counts; N = (counts - offset_counts) * scale_n",
+                },
+            )
+            if with_force and rig.has_force
+            else None
+        )
+        rig_json = json.dumps(rig.to_dict(), sort_keys=True)
+        w.add_metadata(
+            fmt.METADATA_SESSION,
+            {
+                "format_version": fmt.FORMAT_VERSION,
+                "campaign": info.campaign,
+                "campaign_id": info.campaign_id,
+                "plan_sha256": info.plan_sha256,
+                "session": str(info.session),
+                "first_episode": str(info.first_episode),
+                "planned_episodes": str(info.planned_episodes),
+                "seed": str(info.seed),
+                "rig": info.rig,
+                "rig_id": rig.rig_id,
+                "rig_kind": rig.kind,
+                "rig_version": rig.version,
+                "imu_rate_hz": f"{imu.rate_hz:g}",
+                "imu_accel_full_scale_g": str(imu.accel_full_scale_g),
+                "imu_gyro_full_scale_dps": str(imu.gyro_full_scale_dps),
+                "imu_dlpf_hz": str(imu.dlpf_hz),
+                "realtime": str(info.realtime).lower(),
+                "software_version": info.software_version,
+                "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            },
+        )
+        w.add_metadata(fmt.METADATA_RIG, {"description_json": rig_json})
+        w.add_attachment(fmt.ATTACHMENT_PLAN, "application/yaml", info.plan_yaml.encode())
+        w.add_attachment(fmt.ATTACHMENT_RIG, "application/json", rig_json.encode())
+        w.flush()
+
+    # -- encoding -----------------------------------------------------------------------
+
+    def _encode(
+        self, stream: EpisodeStream, ep: PlannedEpisode
+    ) -> tuple[bytes, np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
+        labels = episode_labels(ep, self.rig.rig_id, self.info.campaign)
+        labels.update(start_ns=stream.start_ns, end_ns=stream.end_ns)
+        batch = MessageBatch()
+        ce = self.ch_episodes
+        batch.add(
+            ce,
+            np.array([stream.start_ns]),
+            encode_message(
+                ce,
+                stream.start_ns,
+                2 * ep.episode_id,
+                msg.encode_boundary(boundary=msg.BEGIN, **labels),
+            ),
+        )
+        imu = stream.imu
+        n = len(imu)
+        p = msg.IMU.empty(n)
+        p["seq"] = imu.seq
+        for i, axis in enumerate("xyz"):
+            p[f"accel_{axis}"] = imu.accel_counts[:, i]
+            p[f"gyro_{axis}"] = imu.gyro_counts[:, i]
+        p["accel_scale"] = imu.accel_scale
+        p["gyro_scale"] = imu.gyro_scale
+        batch.add(self.ch_imu, imu.t_ns, encode_messages(self.ch_imu, imu.t_ns, imu.seq, _bytes(p)))
+        counts = {"imu_samples": n, "valve_events": len(stream.valves)}
+        v = stream.valves
+        pv = msg.VALVE.empty(len(v))
+        pv["chamber"] = v.chamber
+        pv["valve"] = v.valve.astype(np.uint8) + 1
+        pv["open"] = v.is_open
+        vseq = np.arange(len(v), dtype=np.uint32)
+        batch.add(self.ch_valves, v.t_ns, encode_messages(self.ch_valves, v.t_ns, vseq, _bytes(pv)))
+        counts["pressure_samples"] = 0
+        if stream.pressure is not None and self.ch_pressure is not None:
+            ps = stream.pressure
+            pp = self._layout_pressure.empty(len(ps))
+            pp["seq"] = ps.seq
+            pp["counts"] = ps.counts
+            pp["scale_kpa"] = ps.scale_kpa
+            pp["offset_counts"] = ps.offset_counts
+            batch.add(
+                self.ch_pressure,
+                ps.t_ns,
+                encode_messages(self.ch_pressure, ps.t_ns, ps.seq, _bytes(pp)),
+            )
+            counts["pressure_samples"] = len(ps)
+        counts["force_samples"] = 0
+        if stream.force is not None and self.ch_force is not None:
+            fs = stream.force
+            pf = msg.FORCE.empty(len(fs))
+            pf["seq"] = fs.seq
+            pf["counts"] = fs.counts
+            pf["scale_n"] = fs.scale_n
+            pf["offset_counts"] = fs.offset_counts
+            batch.add(
+                self.ch_force, fs.t_ns, encode_messages(self.ch_force, fs.t_ns, fs.seq, _bytes(pf))
+            )
+            counts["force_samples"] = len(fs)
+        batch.add(
+            ce,
+            np.array([stream.end_ns]),
+            encode_message(
+                ce,
+                stream.end_ns,
+                2 * ep.episode_id + 1,
+                msg.encode_boundary(boundary=msg.END, **labels, **counts),
+            ),
+        )
+        return (*batch.build(), counts)
+
+    # -- writing ------------------------------------------------------------------------
+
+    def write_episode(
+        self, stream: EpisodeStream, ep: PlannedEpisode, pacer: Pacer | None = None
+    ) -> None:
+        """Write one episode; with a pacer, release its messages at their rig time.
+
+        If anything raises (a write error, a second Ctrl-C) the episode is cut from the
+        file again, so the file keeps whole episodes only.
+        """
+        records, times, bounds, channels, counts = self._encode(stream, ep)
+        mark = self.writer.mark()
+        try:
+            if pacer is None:
+                self.writer.write_chunk(records, times, channel_counts(channels))
+            else:
+                self._paced(records, times, bounds, channels, pacer)
+        except BaseException:
+            # if even that fails the file is still a valid prefix without this episode's END
+            with contextlib.suppress(OSError):
+                self.writer.rollback(mark)
+            raise
+        self.episodes_written += 1
+        self.imu_messages += counts["imu_samples"]
+
+    def _paced(
+        self,
+        records: bytes,
+        times: np.ndarray,
+        bounds: np.ndarray,
+        channels: np.ndarray,
+        pacer: Pacer,
+    ) -> None:
+        n = len(times)
+        done = 0  # records written
+        released = 0
+        last_flush = time.monotonic()
+        while done < n:
+            now = time.monotonic()
+            if pacer.stop_requested():
+                released = n  # finish the episode in flight at once (its data exists)
+            else:
+                # release what is due by now (a real rig delivers it over the serial link)
+                while released < n and pacer.due(int(times[released])) <= now:
+                    released += 1
+            if released > done and (released == n or now - last_flush >= FLUSH_INTERVAL_S):
+                self.writer.write_chunk(
+                    records[bounds[done] : bounds[released]],
+                    times[done:released],
+                    channel_counts(channels[done:released]),
+                )
+                done, last_flush = released, now
+            if done < n:
+                target = pacer.due(int(times[released])) if released < n else now
+                wake = min(target, now + TICK_S)
+                if wake > now:
+                    time.sleep(wake - now)
+                late_ms = (time.monotonic() - wake) * 1e3
+                pacer.stats.ticks += 1
+                pacer.stats.max_late_ms = max(pacer.stats.max_late_ms, late_ms)
+                pacer.stats.late_ticks += late_ms > FIFO_MS_AT_1KHZ
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def abandon(self) -> None:
+        self.writer.abandon()
+
+
+def _bytes(structured: np.ndarray) -> np.ndarray:
+    return structured.view(np.uint8).reshape(len(structured), -1)

@@ -1,0 +1,154 @@
+"""Reading one session file back: metadata, episodes (complete or not) and sample arrays.
+
+Built on `mcap_reader.scan_mcap`, so it reads truncated files. Samples are decoded with
+the fixed layouts of `messages` in one numpy view per channel; payloads that do not follow
+the layout fall back to the protobuf runtime, message by message.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from punctures.recorder import mcap_format as fmt
+from punctures.recorder import messages as msg
+from punctures.recorder.mcap_reader import ChannelMessages, McapScan, scan_mcap
+
+# Labels that must be equal in an episode's BEGIN and END boundaries.
+LABEL_FIELDS = (
+    "episode_id",
+    "campaign",
+    "protocol",
+    "chamber",
+    "state",
+    "puncture_diameter_mm",
+    "failed_chambers",
+    "failed_diameters_mm",
+    "contact",
+    "rig_id",
+    "repetition",
+    "block",
+    "block_name",
+    "start_ns",
+    "end_ns",
+    "protocol_json",
+)
+COUNT_FIELDS = ("imu_samples", "pressure_samples", "force_samples", "valve_events")
+TOPIC_OF_COUNT = {
+    "imu_samples": fmt.TOPIC_IMU,
+    "pressure_samples": fmt.TOPIC_PRESSURE,
+    "force_samples": fmt.TOPIC_FORCE,
+    "valve_events": fmt.TOPIC_VALVES,
+}
+
+
+@dataclass
+class EpisodeRead:
+    """One episode as found in a file."""
+
+    episode_id: int
+    labels: dict[str, Any]  # from BEGIN
+    end: dict[str, Any] | None  # the END boundary, None when the episode was cut
+    found: dict[str, int] = field(default_factory=dict)  # messages found in [start, end]
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        """Closed by its END, labels agreeing, every announced message present."""
+        return self.end is not None and not self.problems
+
+
+@dataclass
+class SessionRead:
+    path: Path
+    scan: McapScan
+    session: dict[str, str]
+    episodes: list[EpisodeRead]
+    problems: list[str]  # boundary problems not tied to one episode
+
+    def channel(self, topic: str) -> ChannelMessages | None:
+        return self.scan.topic(topic)
+
+    def imu(self) -> np.ndarray:
+        """Decoded IMU messages (structured array, fields of `messages.IMU`)."""
+        return decode_channel(self.channel(fmt.TOPIC_IMU), msg.IMU)
+
+
+def decode_channel(data: ChannelMessages | None, layout: msg.FixedLayout) -> np.ndarray:
+    """All messages of a fixed-layout channel as one structured array."""
+    if data is None or not len(data):
+        return np.zeros(0, dtype=layout.dtype)
+    if isinstance(data.payloads, np.ndarray) and data.payloads.shape[1] == layout.size:
+        try:
+            return layout.decode(data.payloads)
+        except ValueError:
+            pass
+    out = layout.empty(len(data))
+    for i in range(len(data)):
+        for name, value in msg.decode_fixed_slow(layout, data.payload(i)).items():
+            out[name][i] = value
+    return out
+
+
+def read_session(path: str | Path) -> SessionRead:
+    """Read a session file, whole or truncated, and pair its episode boundaries."""
+    scan = scan_mcap(path)
+    session = dict(scan.metadata.get(fmt.METADATA_SESSION, {}))
+    problems: list[str] = []
+    episodes: dict[int, EpisodeRead] = {}
+    order: list[int] = []
+    bounds = scan.topic(fmt.TOPIC_EPISODES)
+    if bounds is not None:
+        for i in range(len(bounds)):
+            try:
+                b = msg.decode_boundary(bounds.payload(i))
+            except Exception:  # a protobuf decode error of one boundary
+                problems.append(f"boundary message {i} cannot be decoded")
+                continue
+            eid = int(b["episode_id"])
+            if b["boundary"] == msg.BEGIN:
+                if eid in episodes:
+                    problems.append(f"episode {eid} begins twice in this file")
+                    continue
+                episodes[eid] = EpisodeRead(eid, {k: b[k] for k in LABEL_FIELDS}, None)
+                order.append(eid)
+            elif b["boundary"] == msg.END:
+                ep = episodes.get(eid)
+                if ep is None:
+                    problems.append(f"episode {eid} ends without having begun")
+                elif ep.end is not None:
+                    problems.append(f"episode {eid} ends twice in this file")
+                else:
+                    ep.end = b
+                    changed = [k for k in LABEL_FIELDS if b[k] != ep.labels[k]]
+                    if changed:
+                        ep.problems.append(
+                            f"labels differ between its begin and end: {', '.join(changed)}"
+                        )
+    # count what each closed episode holds, by log time within [start, end]
+    times = {}
+    for topic in set(TOPIC_OF_COUNT.values()):
+        ch = scan.topic(topic)
+        times[topic] = np.sort(ch.log_time) if ch is not None else np.zeros(0, np.int64)
+    for ep in episodes.values():
+        start, end = ep.labels["start_ns"], ep.labels["end_ns"]
+        for key, topic in TOPIC_OF_COUNT.items():
+            t = times[topic]
+            ep.found[key] = int(
+                np.searchsorted(t, end, "right") - np.searchsorted(t, start, "left")
+            )
+        if ep.end is not None:
+            for key in COUNT_FIELDS:
+                if ep.found[key] != ep.end[key]:
+                    ep.problems.append(
+                        f"{ep.end[key]} {key.replace('_', ' ')} announced, {ep.found[key]} found"
+                    )
+    return SessionRead(Path(path), scan, session, [episodes[e] for e in order], problems)
+
+
+def protocol_of(labels: dict[str, Any]) -> dict[str, Any]:
+    return json.loads(labels["protocol_json"]) if labels.get("protocol_json") else {}

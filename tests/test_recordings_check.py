@@ -1,0 +1,95 @@
+"""`punctures recordings check` finds dropped and duplicated samples, gaps, relabelling."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from recorder_helpers import run_cli
+
+from punctures.recorder.plans import parse_plan
+from punctures.recorder.rig import EpisodeRequest
+from punctures.recorder.session import SessionInfo, SessionWriter
+from punctures.recorder.sim import SimulatedRig
+from punctures.recorder.streams import EpisodeStream, ImuSamples
+
+
+def _write(path: Path, tamper) -> None:
+    plan = parse_plan({"name": "t", "blocks": [{"chambers": [1, 2], "repetitions": 1}]})
+    rig = SimulatedRig(seed=1)
+    eps = plan.episodes()
+    info = SessionInfo("t", "id", plan.sha256(), plan.to_yaml(), 1, 0, 2, 1, "sim", False, "test")
+    w = SessionWriter(path, info, rig.describe(), with_pressure=False, with_force=False)
+    streams = rig.run_many([EpisodeRequest(e.protocol, e.chamber, e.condition) for e in eps])
+    for ep, stream in zip(eps, streams, strict=True):
+        w.write_episode(tamper(stream) if ep.episode_id == 1 else stream, ep)
+    w.close()
+
+
+def _drop(stream: EpisodeStream, keep: np.ndarray) -> EpisodeStream:
+    imu = stream.imu
+    new = ImuSamples(
+        imu.t_ns[keep],
+        imu.seq[keep],
+        imu.accel_counts[keep],
+        imu.gyro_counts[keep],
+        imu.accel_scale,
+        imu.gyro_scale,
+    )
+    return dataclasses.replace(stream, imu=new)
+
+
+def test_clean_file_is_ok(tmp_path, capsys) -> None:
+    _write(tmp_path / "s.mcap", lambda s: s)
+    code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap")], capsys)
+    assert code == 0 and "2 complete, 0 incomplete" in out and "ok: nothing damaged" in out
+
+
+def test_dropped_samples_and_gaps(tmp_path, capsys) -> None:
+    def tamper(s: EpisodeStream) -> EpisodeStream:
+        keep = np.ones(len(s.imu), bool)
+        keep[100:103] = False
+        return _drop(s, keep)
+
+    _write(tmp_path / "s.mcap", tamper)
+    code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap"), "--json"], capsys)
+    report = json.loads(out)
+    assert code == 1
+    f = report["files"][0]
+    assert f["channels"]["/imu"]["dropped"] == 3 and f["imu_gaps"] == 1
+    assert f["imu_rate_hz"] == pytest.approx(1000.0)
+
+
+def test_duplicated_samples(tmp_path, capsys) -> None:
+    def tamper(s: EpisodeStream) -> EpisodeStream:
+        idx = np.arange(len(s.imu))
+        return _drop(s, np.concatenate([idx[:50], idx[49:50], idx[50:-1]]))
+
+    _write(tmp_path / "s.mcap", tamper)
+    code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap")], capsys)
+    assert code == 1 and "duplicated or out of order" in out
+
+
+def test_not_an_mcap_and_missing_path(tmp_path, capsys) -> None:
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"hello world")
+    code, out, _ = run_cli(["recordings", "check", str(bad)], capsys)
+    assert code == 1 and "not an MCAP file" in out
+    code, _, err = run_cli(["recordings", "check", str(tmp_path / "nope")], capsys)
+    assert code == 2 and err.startswith("error: PATH")
+
+
+def test_bit_flip_in_a_chunk_is_damage(tmp_path, capsys) -> None:
+    path = tmp_path / "s.mcap"
+    _write(path, lambda s: s)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    code, out, _ = run_cli(["recordings", "check", str(path)], capsys)
+    assert code == 1 and "DAMAGED" in out
