@@ -82,7 +82,11 @@ class OneClassSVMDetector(Detector):
         self.boundary_ = float(-self.estimator_.offset_[0])
 
     def _score(self, Z: np.ndarray) -> np.ndarray:
-        return -self.estimator_.score_samples(Z)
+        # scikit-learn's score_samples is sum_i dual_i exp(-gamma |sv_i - z|^2); computed
+        # here in numpy because libsvm's per-call overhead dominates for one episode.
+        est = self.estimator_
+        d2 = np.sum((Z[:, None, :] - est.support_vectors_[None, :, :]) ** 2, axis=-1)
+        return -(np.exp(-est._gamma * d2) @ est.dual_coef_[0])
 
 
 class IsolationForestDetector(Detector):
@@ -99,9 +103,65 @@ class IsolationForestDetector(Detector):
             n_estimators=self.n_estimators, random_state=self.random_state
         ).fit(Z)
         self.boundary_ = float(-self.estimator_.offset_)
+        self._forest = None
 
     def _score(self, Z: np.ndarray) -> np.ndarray:
-        return -self.estimator_.score_samples(Z)
+        if getattr(self, "_forest", None) is None:
+            self._forest = _PackedForest.of(self.estimator_)
+        return self._forest.anomaly_score(Z)
+
+
+class _PackedForest:
+    """An isolation forest's trees as padded arrays, all walked at once with numpy.
+
+    Same arithmetic as scikit-learn's `score_samples` (inputs compared in float32, as
+    its trees do; path length = depth + c(n) at the leaf), without a Python loop over
+    the 100 trees: one episode is scored in tens of microseconds instead of milliseconds.
+    """
+
+    def __init__(self, left, right, feature, threshold, leaf_length, depth, denominator) -> None:
+        self.left, self.right, self.feature, self.threshold = left, right, feature, threshold
+        self.leaf_length, self.depth, self.denominator = leaf_length, depth, denominator
+        self.rows = np.arange(left.shape[0])[:, None]
+
+    @classmethod
+    def of(cls, forest: IsolationForest) -> _PackedForest:
+        from sklearn.ensemble._iforest import _average_path_length
+
+        trees = [e.tree_ for e in forest.estimators_]
+        size = max(t.node_count for t in trees)
+        shape = (len(trees), size)
+        left, right = np.full(shape, -1), np.full(shape, -1)
+        feature, threshold, length = np.zeros(shape, int), np.zeros(shape), np.zeros(shape)
+        for i, (tree, cols) in enumerate(zip(trees, forest.estimators_features_, strict=True)):
+            n = tree.node_count
+            left[i, :n], right[i, :n] = tree.children_left, tree.children_right
+            feature[i, :n] = np.asarray(cols)[np.maximum(tree.feature, 0)]
+            threshold[i, :n] = tree.threshold
+            length[i, :n] = (
+                forest._decision_path_lengths[i] + forest._average_path_length_per_tree[i] - 1.0
+            )
+        denominator = len(trees) * float(_average_path_length([forest.max_samples_])[0])
+        return cls(
+            left,
+            right,
+            feature,
+            threshold,
+            length,
+            int(max(t.max_depth for t in trees)),
+            denominator,
+        )
+
+    def anomaly_score(self, Z: np.ndarray) -> np.ndarray:
+        x = Z.astype(np.float32)
+        cols = np.arange(len(x))[None, :]
+        node = np.zeros((self.left.shape[0], len(x)), dtype=int)
+        for _ in range(self.depth):
+            go_left = x[cols, self.feature[self.rows, node]] <= self.threshold[self.rows, node]
+            child = np.where(go_left, self.left[self.rows, node], self.right[self.rows, node])
+            node = np.where(child >= 0, child, node)
+        depths = self.leaf_length[self.rows, node].sum(axis=0)
+        return 2.0 ** (-depths / self.denominator)
 
 
 class AutoencoderNet(torch.nn.Module):
@@ -178,11 +238,23 @@ class AutoencoderDetector(Detector):
             torch.use_deterministic_algorithms(deterministic)
         self.net_ = net.eval()
         self.boundary_ = None
+        self._layers = None
 
     def _score(self, Z: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            x = torch.from_numpy(np.ascontiguousarray(Z))
-            return torch.sum((self.net_(x) - x) ** 2, dim=1).numpy()
+        # The trained net's forward pass in numpy: the same float64 arithmetic as torch,
+        # without torch's per-call overhead (one episode: ~10 us instead of ~80 us).
+        if getattr(self, "_layers", None) is None:
+            self._layers = [
+                (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                for m in self.net_.layers
+                if isinstance(m, torch.nn.Linear)
+            ]
+        h = Z
+        for i, (w, b) in enumerate(self._layers):
+            h = h @ w + b
+            if i < len(self._layers) - 1:
+                h = np.tanh(h)
+        return np.sum((h - Z) ** 2, axis=1)
 
 
 DETECTORS: dict[str, type[Detector]] = {

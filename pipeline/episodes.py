@@ -204,4 +204,9 @@ def read_split(path: str | Path, name: str | None = None) -> EpisodeSet:
         pressure_t_s=pressure_t,
         pressure_kpa=pressure,
         name=name or p.stem,
+        extra={
+            c: np.array(table.column(c).to_pylist(), dtype=object)
+            for c in ("rig_kind", "rig_id")
+            if c in table.column_names
+        },
     )

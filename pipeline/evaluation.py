@@ -8,10 +8,13 @@ import numpy as np
 from sklearn import metrics
 
 from punctures.pipeline.episodes import EpisodeSet
-from punctures.pipeline.response import response_ratios
 from punctures.pipeline.severity import SeverityModel
-from punctures.pipeline.thresholds import batch_relative, fixed, paper_thresh_for
-from punctures.pipeline.training import TrainConfig, TrainedDetector, paper_features
+from punctures.pipeline.thresholds import (
+    DEFAULT_PAPER_THRESH,
+    batch_relative_threshold,
+    paper_thresh_for,
+)
+from punctures.pipeline.training import TrainConfig, TrainedDetector, feature_views, paper_features
 
 
 @dataclass
@@ -22,6 +25,7 @@ class DetectionResult:
     dataset: str
     rule: str  # "paper" or "deployable"
     rule_detail: str  # e.g. "0.4 x batch mean", "own boundary", "fixed 3.21"
+    threshold: float  # the score at and above which an episode is called punctured
     labels: np.ndarray  # true: punctured
     scores: np.ndarray
     predicted: np.ndarray
@@ -64,15 +68,21 @@ class DetectionResult:
 
 
 def evaluate_detectors(
-    trained: list[TrainedDetector], datasets: dict[str, EpisodeSet], config: TrainConfig
+    trained: list[TrainedDetector],
+    datasets: dict[str, EpisodeSet],
+    config: TrainConfig,
+    paper_thresh: dict[str, float] | None = None,
 ) -> list[DetectionResult]:
-    """Every detector on every dataset, by both threshold rules where they apply."""
+    """Every detector on every dataset, by both threshold rules where they apply.
+
+    `paper_thresh` gives the paper rule's `thresh` per dataset (a recipe's
+    `parameters.paper_thresh`); by default it follows the dataset's name.
+    """
     out: list[DetectionResult] = []
     for name, episodes in datasets.items():
-        paper60 = paper_features(episodes, config)
-        response = response_ratios(episodes, config.preparation)
+        views = feature_views(episodes, config)
         for t in trained:
-            scores = t.detector.decision_function(t.inputs(paper60, response))
+            scores = t.detector.decision_function(t.inputs(views))
             common = {
                 "key": t.key,
                 "dataset": name,
@@ -81,40 +91,47 @@ def evaluate_detectors(
                 "chamber": episodes.chamber,
                 "episode_id": episodes.episode_id,
             }
-            boundary = getattr(t.detector, "boundary_", None)
-            if boundary is not None:
+            for rule, detail, threshold in _rules(
+                t, scores, (paper_thresh or {}).get(name, paper_thresh_for(name))
+            ):
                 out.append(
                     DetectionResult(
-                        rule="paper",
-                        rule_detail="own decision boundary",
-                        predicted=fixed(scores, boundary),
+                        rule=rule,
+                        rule_detail=detail,
+                        threshold=threshold,
+                        predicted=scores >= threshold,
                         **common,
                     )
                 )
-            elif t.feature_set == "paper60":
-                thresh = paper_thresh_for(name)
-                out.append(
-                    DetectionResult(
-                        rule="paper",
-                        rule_detail=f"{thresh:g} x batch mean",
-                        predicted=batch_relative(scores, thresh),
-                        **common,
-                    )
-                )
-            out.append(
-                DetectionResult(
-                    rule="deployable",
-                    rule_detail=f"fixed {t.threshold:.4g} (training data)",
-                    predicted=fixed(scores, t.threshold),
-                    **common,
+    return out
+
+
+def _rules(t: TrainedDetector, scores: np.ndarray, thresh: float) -> list[tuple[str, str, float]]:
+    """(rule, description, score threshold) of each rule that applies to a detector."""
+    rules = []
+    boundary = getattr(t.detector, "boundary_", None)
+    if boundary is not None:
+        rules.append(("paper", "own decision boundary", float(boundary)))
+    elif t.feature_set == "paper60":
+        rules.append(
+            ("paper", f"{thresh:g} x batch mean", batch_relative_threshold(scores, thresh))
+        )
+        if thresh != DEFAULT_PAPER_THRESH:  # Dataset 3: also the untuned 0.4
+            rules.append(
+                (
+                    f"paper-{DEFAULT_PAPER_THRESH:g}",
+                    f"{DEFAULT_PAPER_THRESH:g} x batch mean",
+                    batch_relative_threshold(scores, DEFAULT_PAPER_THRESH),
                 )
             )
-    return out
+    rules.append(("deployable", f"fixed {t.threshold:.4g} (training data)", float(t.threshold)))
+    return rules
 
 
 @dataclass
 class SeverityResult:
     dataset: str
+    episode_id: np.ndarray
     diameter_mm: np.ndarray
     alpha: np.ndarray  # labels from pressure
     predicted: np.ndarray  # from the IMU
@@ -142,5 +159,10 @@ def evaluate_severity(
     features = paper_features(episodes, config)
     z = (features[:, list(model.selection.indices)] - model.mean_) / model.scale_
     return SeverityResult(
-        name, episodes.diameter_mm, model.labels(episodes), model.predict(features), z
+        name,
+        episodes.episode_id,
+        episodes.diameter_mm,
+        model.labels(episodes),
+        model.predict(features),
+        z,
     )

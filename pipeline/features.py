@@ -55,23 +55,42 @@ class FeatureConventions:
 def extract(
     segments: np.ndarray, mask: np.ndarray, conv: FeatureConventions | None = None
 ) -> np.ndarray:
-    """(N, L, 6) segments with an (N, L) mask -> (N, 60) features, ordered as FEATURE_NAMES."""
+    """(N, 6, L) segments with an (N, L) mask -> (N, 60) features, ordered as FEATURE_NAMES.
+
+    Each row's valid samples must come first (as `signals.segments` lays them out).
+    Episodes of equal length are computed together, each axis a contiguous row, with
+    products summed in one pass (einsum) rather than through temporaries.
+    """
     conv = conv or FeatureConventions()
-    w = mask[:, :, None].astype(np.float64)
-    n = w.sum(axis=1)  # (N, 1) samples per episode
-    if np.any(n < 4):
+    counts = mask.sum(axis=1)
+    if np.any(counts < 4):
         raise InvalidInput("segment", "fewer than 4 samples: too short for kurtosis and skewness")
-    x = segments * w
-    ax = np.abs(x)
-    mean = x.sum(axis=1) / n
-    d = (segments - mean[:, None, :]) * w
-    m2 = (d**2).sum(axis=1) / n
-    m3 = (d**3).sum(axis=1) / n
-    m4 = (d**4).sum(axis=1) / n
+    if not np.array_equal(mask, np.arange(mask.shape[1])[None, :] < counts[:, None]):
+        raise InvalidInput("segment mask", "valid samples must come first in each row")
+    out = np.empty((len(segments), 6, len(FEATURES)))
+    for n in np.unique(counts):
+        idx = np.flatnonzero(counts == n)
+        x = segments[idx, :, :n] if n < segments.shape[2] else segments[idx]  # (b, 6, n)
+        out[idx] = _axis_features(x, conv)
+    return np.nan_to_num(out.reshape(len(segments), -1), nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def _axis_features(x: np.ndarray, conv: FeatureConventions) -> np.ndarray:
+    """(b, 6, n) -> (b, 6, 10); see the module docstring for the definitions."""
+    n = x.shape[-1]
+    mean = x.sum(axis=-1) / n
+    d = x - mean[..., None]
+    d2 = d * d
+    m2 = d2.sum(axis=-1) / n
+    m3 = np.einsum("ijk,ijk->ij", d2, d) / n
+    m4 = np.einsum("ijk,ijk->ij", d2, d2) / n
+    rms = np.sqrt(np.einsum("ijk,ijk->ij", x, x) / n)
+    a = np.abs(x)
+    mean_abs = a.sum(axis=-1) / n
+    peak = a.max(axis=-1)
+    np.sqrt(a, out=a)
+    mean_sqrt = a.sum(axis=-1) / n
     std = np.sqrt(m2 * n / (n - conv.std_ddof))
-    rms = np.sqrt((x**2).sum(axis=1) / n)
-    mean_abs = ax.sum(axis=1) / n
-    peak = ax.max(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         skew = m3 / m2**1.5
         kurt = m4 / m2**2
@@ -81,7 +100,7 @@ def extract(
             kurt = ((n + 1) * (kurt - 3) + 6) * (n - 1) / ((n - 2) * (n - 3)) + 3
         if conv.kurtosis == "fisher":
             kurt = kurt - 3
-        columns = [
+        columns = (
             mean,
             std,
             rms,
@@ -90,9 +109,7 @@ def extract(
             skew,
             peak / rms,
             peak / mean_abs,
-            peak / ((np.sqrt(ax).sum(axis=1) / n) ** 2),
+            peak / mean_sqrt**2,
             peak,
-        ]
-    features = np.stack(columns, axis=2)  # (N, 6 axes, 10 features)
-    out = features.reshape(len(segments), -1)
-    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+        )
+    return np.stack(columns, axis=-1)

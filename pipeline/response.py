@@ -26,19 +26,24 @@ WINDOW_S = 0.2
 
 
 def response_ratios(
-    episodes: EpisodeSet, prep: Preparation, window_s: float = WINDOW_S
+    episodes: EpisodeSet,
+    prep: Preparation,
+    window_s: float = WINDOW_S,
+    filtered: list[np.ndarray] | None = None,
 ) -> np.ndarray:
-    """(N, 2) log10 deflation/inflation energy ratios, gyroscope then accelerometer."""
-    filtered = lowpass(episodes, prep)
+    """(N, 2) log10 deflation/inflation energy ratios, gyroscope then accelerometer.
+    `filtered` is `signals.lowpass`'s output for these episodes, if at hand."""
+    if filtered is None:
+        filtered = lowpass(episodes, prep)
     out = np.empty((len(episodes), 2))
     for i, (t, x, v) in enumerate(zip(episodes.t_s, filtered, episodes.valves, strict=True)):
         start_in, start_out = v.inlet_open[0], v.exhaust_open[0]
         before = t < start_in
-        d = x - (x[before].mean(axis=0) if before.any() else x[0])
+        d = x - (x[:, before].mean(axis=1, keepdims=True) if before.any() else x[:, :1])  # (6, n)
         win_in = (t >= start_in) & (t < start_in + window_s)
         win_out = (t >= start_out) & (t < start_out + window_s)
         for j, cols in enumerate((slice(3, 6), slice(0, 3))):
-            e_in = np.sum(d[win_in, cols] ** 2)
-            e_out = np.sum(d[win_out, cols] ** 2)
+            e_in = np.sum(d[cols, win_in] ** 2)
+            e_out = np.sum(d[cols, win_out] ** 2)
             out[i, j] = np.log10(max(e_out, 1e-30) / max(e_in, 1e-30))
     return out

@@ -26,13 +26,9 @@ def paper_thresh_for(dataset_name: str) -> float:
     return PAPER_THRESH.get(base, DEFAULT_PAPER_THRESH)
 
 
-def batch_relative(scores: np.ndarray, thresh: float) -> np.ndarray:
+def batch_relative_threshold(scores: np.ndarray, thresh: float) -> float:
     """The paper's rule: punctured when score >= thresh * mean(score over the batch)."""
-    return scores >= thresh * float(np.mean(scores))
-
-
-def fixed(scores: np.ndarray, threshold: float) -> np.ndarray:
-    return scores >= threshold
+    return thresh * float(np.mean(scores))
 
 
 def deployable_threshold(out_of_fold_scores: np.ndarray, quantile: float) -> float:

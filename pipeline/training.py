@@ -20,7 +20,7 @@ from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.features import FeatureConventions, extract
 from punctures.pipeline.response import response_ratios
 from punctures.pipeline.selection import Selection, ttest_ranking, working_only_selection
-from punctures.pipeline.signals import Preparation, segments
+from punctures.pipeline.signals import Preparation, lowpass, segments
 from punctures.pipeline.thresholds import deployable_threshold
 
 PAPER_DETECTORS = ("ocsvm", "iforest", "autoencoder")
@@ -66,14 +66,32 @@ class TrainedDetector:
     selection: Selection | None
     threshold: float  # the deployable rule's threshold
 
-    def inputs(self, paper60: np.ndarray, response: np.ndarray) -> np.ndarray:
+    def inputs(self, views: FeatureViews) -> np.ndarray:
         if self.feature_set == "response":
-            return response
+            return views.response
         assert self.selection is not None
-        return paper60[:, list(self.selection.indices)]
+        return views.paper60[:, list(self.selection.indices)]
+
+
+@dataclass(frozen=True)
+class FeatureViews:
+    """Both feature sets of some episodes, from one pass of the low-pass filter."""
+
+    paper60: np.ndarray  # (N, 60), FEATURE_NAMES
+    response: np.ndarray  # (N, 2), RESPONSE_FEATURE_NAMES
+
+
+def feature_views(episodes: EpisodeSet, config: TrainConfig) -> FeatureViews:
+    filtered = lowpass(episodes, config.preparation)
+    seg, mask = segments(episodes, config.preparation, filtered)
+    return FeatureViews(
+        extract(seg, mask, config.conventions),
+        response_ratios(episodes, config.preparation, filtered=filtered),
+    )
 
 
 def paper_features(episodes: EpisodeSet, config: TrainConfig) -> np.ndarray:
+    """The sixty features alone (the severity model and the t-test ranking use them)."""
     seg, mask = segments(episodes, config.preparation)
     return extract(seg, mask, config.conventions)
 
@@ -110,7 +128,8 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
             train.name or "training split",
             f"needs at least {2 * config.folds} working episodes, has {int(working.sum())}",
         )
-    features = paper_features(train, config)
+    views = feature_views(train, config)
+    features = views.paper60
     selections: dict[str, Selection] = {}
     for name in config.selections:
         if name == "ttest":
@@ -121,7 +140,7 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
     out: list[TrainedDetector] = []
     for name in config.detectors:
         if name == ResponseRatioDetector.name:
-            X = response_ratios(train.subset(working), config.preparation)
+            X = views.response[working]
             det, thr = _fit_with_threshold(name, X, chambers, config)
             out.append(TrainedDetector(name, det, "response", None, thr))
             continue

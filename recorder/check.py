@@ -2,8 +2,9 @@
 
 Per file: whether it ends with its summary (a file cut by a crash does not, which is
 normal and not damage by itself), complete and incomplete episodes, dropped and
-duplicated samples per channel by sequence number, IMU rate and timing gaps inside
-episodes. Per campaign folder: planned against complete episodes, episodes complete in
+duplicated samples per channel by sequence number (within each episode), IMU rate and
+timing gaps inside episodes, and episodes the rig flagged (link trouble while they were
+recorded). Per campaign folder: planned against complete episodes, episodes complete in
 two files, labels that differ from the plan, and incomplete episodes that a later session
 re-recorded (superseded: not damage). Damage is anything that loses or corrupts data that
 is not recorded again elsewhere; the command then exits 1.
@@ -39,6 +40,7 @@ class FileReport:
     note: str | None  # why the scan stopped, when it did
     episodes_complete: list[int]
     episodes_incomplete: dict[int, str]  # id -> why
+    episodes_flagged: dict[int, str]  # id -> what the rig noticed (complete but suspect)
     channels: dict[str, ChannelReport]
     imu_rate_hz: float | None
     imu_gaps: int
@@ -70,11 +72,29 @@ class CheckReport:
         return {"path": self.path, "ok": self.ok, **asdict(self)}
 
 
-def _sequence(seq: np.ndarray) -> tuple[int, int]:
+def _sequence(seq: np.ndarray, group: np.ndarray | None = None) -> tuple[int, int]:
+    """Sequence numbers skipped and repeated (or going back) between consecutive messages
+    of the same group (the episode a message lies in; -1 outside every episode).
+
+    Only neighbours inside one episode are compared: a rig may keep counting between
+    episodes (a serial device streams all the time, and the recorder keeps only each
+    episode's window), so a jump from one episode to the next is not a drop."""
     if len(seq) < 2:
         return 0, 0
     d = np.diff(seq.astype(np.int64))
+    if group is not None:
+        d = d[group[:-1] == group[1:]]
     return int(np.sum(d[d > 1] - 1)), int(np.sum(d <= 0))
+
+
+def _episode_of(t: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """For each log time, the index of the episode whose [start, end] holds it, else -1
+    (`starts` sorted, episodes not overlapping)."""
+    if not len(starts):
+        return np.full(len(t), -1, np.int64)
+    idx = np.searchsorted(starts, t, "right") - 1
+    inside = (idx >= 0) & (t <= ends[np.clip(idx, 0, None)])
+    return np.where(inside, idx, -1)
 
 
 def check_file(path: Path) -> tuple[FileReport, SessionRead]:
@@ -87,6 +107,10 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
         problems.append(scan.problem)
     if fmt.METADATA_SESSION not in scan.metadata and scan.size > 8:
         problems.append("no punctures.session metadata: not a punctures recording")
+    starts = np.array([e.labels["start_ns"] for e in s.episodes], np.int64)
+    ends = np.array([e.labels["end_ns"] for e in s.episodes], np.int64)
+    o = np.argsort(starts, kind="stable")
+    starts, ends = starts[o], ends[o]
     channels: dict[str, ChannelReport] = {}
     for ch in scan.channels.values():
         data = scan.messages.get(ch.id)
@@ -96,7 +120,8 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
         if ch.topic == fmt.TOPIC_VALVES:  # numbered per episode, not a sensor sequence
             channels[ch.topic] = ChannelReport(len(seq), 0, 0)
             continue
-        dropped, dup = _sequence(seq)
+        group = _episode_of(data.log_time, starts, ends) if data is not None else None
+        dropped, dup = _sequence(seq, group)
         channels[ch.topic] = ChannelReport(len(seq), dropped, dup)
         if dropped:
             problems.append(f"{ch.topic}: {dropped} samples dropped (sequence numbers skipped)")
@@ -106,13 +131,8 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
     imu = scan.topic(fmt.TOPIC_IMU)
     if imu is not None and len(imu) > 1 and s.episodes:
         t = np.sort(imu.log_time)
-        starts = np.array([e.labels["start_ns"] for e in s.episodes], np.int64)
-        ends = np.array([e.labels["end_ns"] for e in s.episodes], np.int64)
-        o = np.argsort(starts)
-        starts, ends = starts[o], ends[o]
-        idx = np.searchsorted(starts, t, "right") - 1
-        inside = (idx >= 0) & (t <= ends[np.clip(idx, 0, None)])
-        same = inside[:-1] & inside[1:] & (idx[:-1] == idx[1:])
+        idx = _episode_of(t, starts, ends)
+        same = (idx[:-1] >= 0) & (idx[:-1] == idx[1:])
         dt = np.diff(t)[same]
         if len(dt):
             period = float(np.median(dt))
@@ -127,23 +147,51 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
                     f"/imu: {gaps} timing gaps inside episodes (> {GAP_FACTOR} periods)"
                 )
     incomplete: dict[int, str] = {}
+    flagged: dict[int, str] = {}
     for e in s.episodes:
         if e.end is None:
             incomplete[e.episode_id] = "no closing boundary (cut while recording)"
         elif e.problems:
             incomplete[e.episode_id] = "; ".join(e.problems)
+        elif e.flagged:
+            flagged[e.episode_id] = describe_quality(e.quality)
+    for i, why in flagged.items():
+        problems.append(
+            f"episode {i} was flagged by the rig ({why}): its data may be incomplete; "
+            "leave it out or record it again"
+        )
     report = FileReport(
         file=str(path),
         whole=scan.has_summary,
         note=scan.problem,
         episodes_complete=[e.episode_id for e in s.episodes if e.complete],
         episodes_incomplete=incomplete,
+        episodes_flagged=flagged,
         channels=channels,
         imu_rate_hz=round(rate, 3) if rate else None,
         imu_gaps=gaps,
         problems=problems,
     )
     return report, s
+
+
+_QUALITY_WORDS = (
+    ("bad_frames", "damaged frames"),
+    ("lost_frames", "frames lost"),
+    ("imu_dropped", "IMU samples missing"),
+    ("pressure_dropped", "pressure samples missing"),
+    ("force_dropped", "force samples missing"),
+)
+
+
+def describe_quality(q: dict[str, Any]) -> str:
+    """`{"bad_frames": 2, "imu_dropped": 3, ...}` -> '2 damaged frames, 3 IMU samples missing'."""
+    parts = [f"{q[k]} {words}" for k, words in _QUALITY_WORDS if q.get(k)]
+    if q.get("late"):
+        parts.append("samples arrived late")
+    if q.get("marks_missing"):
+        parts.append("the firmware's episode marks were lost")
+    return ", ".join(parts) or "flagged"
 
 
 def check_path(path: str | Path) -> CheckReport:
@@ -236,6 +284,8 @@ def format_report(r: CheckReport) -> str:
         )
         for i, why in f.episodes_incomplete.items():
             lines.append(f"  episode {i} incomplete: {why}")
+        for i, why in f.episodes_flagged.items():
+            lines.append(f"  episode {i} flagged by the rig: {why}")
         for topic, c in f.channels.items():
             lines.append(
                 f"  {topic}: {c.messages} messages, {c.dropped} dropped, {c.duplicated} duplicated"

@@ -179,6 +179,11 @@ EPISODE_FIELDS: tuple[tuple[int, str, str, bool], ...] = (
     (19, "pressure_samples", "uint32", False),
     (20, "force_samples", "uint32", False),
     (21, "valve_events", "uint32", False),
+    # END only: the rig's own account of the link while the episode was recorded (a
+    # serial rig: damaged or lost frames, samples missing by sequence number). Absent
+    # (false, "") when nothing went wrong and on the simulated rig.
+    (22, "flagged", "bool", False),
+    (23, "quality_json", "string", False),
 )
 
 

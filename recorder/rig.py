@@ -24,12 +24,15 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import N_CHAMBERS, Condition, check_chamber
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.streams import EpisodeStream
+
+if TYPE_CHECKING:
+    from punctures.recorder.hold import HoldStream
 
 # MPU-6050 register choices (datasheet RM-MPU-6000A, registers 26-28): full-scale ranges
 # and the digital low-pass bandwidths (accelerometer) for DLPF_CFG 1..6. With the DLPF on
@@ -157,6 +160,21 @@ class Rig(ABC):
                 current = request.condition
             self.pre_inflate()
             yield self.run(request.protocol, request.chamber)
+
+    def hold(self, targets_kpa: Sequence[float | None], duration_s: float) -> HoldStream:
+        """Regulate every chamber to its target pressure (None: vent it and shut its
+        inlet) for `duration_s` on the rig clock, and return pressures and tip force.
+
+        An optional capability (failure recovery needs it): the rig's own firmware must
+        close the pressure loop, a host cannot time on/off valves well enough. Successive
+        calls continue one another; an episode or `pre_inflate` in between restarts from
+        the pre-inflated state. Rigs that cannot do it refuse with this error.
+        """
+        raise InvalidInput(
+            "--rig",
+            f"the {self.describe().kind} rig does not support closed-loop pressure hold "
+            "(its firmware has no pressure regulation); use --rig sim",
+        )
 
     def close(self) -> None:  # noqa: B027 - a rig without resources has nothing to release
         """Close every valve, stop the pump, release the port."""

@@ -2,8 +2,9 @@
 
 An episode goes to the file as: a `BEGIN` boundary on `/episodes` (all labels) at its
 start time, its samples and valve events in time order, and an `END` boundary (the same
-labels plus how many messages of each kind the episode holds) at its end time. The END is
-the closing boundary: an episode counts only when it is on disk.
+labels plus how many messages of each kind the episode holds, and what the rig noticed
+about its link: `flagged`, `quality_json`) at its end time. The END is the closing
+boundary: an episode counts only when it is on disk.
 
 Flushing: in fast mode an episode is one chunk, written when the episode is complete. In
 real-time mode messages are released at their rig time (10 ms ticks, as a serial link
@@ -274,7 +275,7 @@ class SessionWriter:
                 ce,
                 stream.end_ns,
                 2 * ep.episode_id + 1,
-                msg.encode_boundary(boundary=msg.END, **labels, **counts),
+                msg.encode_boundary(boundary=msg.END, **labels, **counts, **_quality(stream)),
             ),
         )
         return (*batch.build(), counts)
@@ -348,5 +349,18 @@ class SessionWriter:
         self.writer.abandon()
 
 
+def _quality(stream: EpisodeStream) -> dict[str, Any]:
+    """The END boundary's `flagged` and `quality_json` (nothing when the rig noticed
+    nothing, as on the simulated rig)."""
+    q = stream.quality
+    if not q:
+        return {}
+    return {
+        "flagged": bool(q.get("flagged", False)),
+        "quality_json": json.dumps(q, sort_keys=True),
+    }
+
+
 def _bytes(structured: np.ndarray) -> np.ndarray:
-    return structured.view(np.uint8).reshape(len(structured), -1)
+    # the row width is explicit: an empty channel (no sample in the window) is (0, size)
+    return structured.view(np.uint8).reshape(len(structured), structured.dtype.itemsize)

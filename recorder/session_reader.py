@@ -61,6 +61,18 @@ class EpisodeRead:
         """Closed by its END, labels agreeing, every announced message present."""
         return self.end is not None and not self.problems
 
+    @property
+    def quality(self) -> dict[str, Any]:
+        """What the rig noticed about its link during the episode (END `quality_json`;
+        empty when nothing, on the simulated rig, or when the episode was cut)."""
+        text = self.end.get("quality_json", "") if self.end is not None else ""
+        return json.loads(text) if text else {}
+
+    @property
+    def flagged(self) -> bool:
+        """The rig flagged the episode: frames damaged or lost, samples missing."""
+        return self.end is not None and bool(self.end.get("flagged", False))
+
 
 @dataclass
 class SessionRead:

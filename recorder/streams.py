@@ -8,7 +8,8 @@ firmware's or the simulator's), the same unit MCAP uses for log times.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -107,3 +108,6 @@ class EpisodeStream:
     imu: ImuSamples
     pressure: PressureSamples | None = None
     force: ForceSamples | None = None
+    # What the rig noticed about the link while recording (a serial rig: bad frames,
+    # dropped samples by sequence number); empty when nothing was wrong.
+    quality: dict[str, Any] = field(default_factory=dict)

@@ -93,3 +93,28 @@ def test_bit_flip_in_a_chunk_is_damage(tmp_path, capsys) -> None:
     path.write_bytes(bytes(data))
     code, out, _ = run_cli(["recordings", "check", str(path)], capsys)
     assert code == 1 and "DAMAGED" in out
+
+
+def test_sequence_jump_between_episodes_is_not_a_drop(tmp_path, capsys) -> None:
+    # A serial device streams between episodes; only each window is recorded.
+    def tamper(s: EpisodeStream) -> EpisodeStream:
+        imu = dataclasses.replace(s.imu, seq=s.imu.seq + 1000)
+        return dataclasses.replace(s, imu=imu)
+
+    _write(tmp_path / "s.mcap", tamper)
+    code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap"), "--json"], capsys)
+    assert code == 0, out
+    assert json.loads(out)["files"][0]["channels"]["/imu"]["dropped"] == 0
+
+
+def test_flagged_episode_is_reported(tmp_path, capsys) -> None:
+    quality = {"bad_frames": 2, "lost_frames": 2, "imu_dropped": 2, "flagged": True}
+
+    _write(tmp_path / "s.mcap", lambda s: dataclasses.replace(s, quality=quality))
+    code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap"), "--json"], capsys)
+    f = json.loads(out)["files"][0]
+    assert code == 1 and f["episodes_flagged"] == {
+        "1": "2 damaged frames, 2 frames lost, 2 IMU samples missing"
+    }
+    code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap")], capsys)
+    assert code == 1 and "episode 1 flagged by the rig: 2 damaged frames" in out

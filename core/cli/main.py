@@ -11,7 +11,8 @@ import sys
 import typer
 
 from punctures import __version__
-from punctures.cli import datasets, record, recordings, reproduce, rig
+from punctures.cli import datasets, diagnose, models, record, recordings, reproduce, rig
+from punctures.cli import view as view_cmd
 from punctures.errors import PuncturesError
 
 app = typer.Typer(
@@ -25,8 +26,13 @@ app = typer.Typer(
 app.add_typer(rig.app, name="rig")
 app.add_typer(datasets.app, name="datasets")
 app.command(name="reproduce")(reproduce.reproduce)
+app.command(name="train")(models.train)
+app.command(name="evaluate")(models.evaluate)
 app.command(name="record")(record.record)
 app.add_typer(recordings.app, name="recordings")
+app.command(name="view")(view_cmd.view)
+app.command(name="diagnose")(diagnose.diagnose)
+app.command(name="recover")(diagnose.recover)
 
 
 def _version(value: bool) -> None:

@@ -14,10 +14,13 @@ from itertools import groupby
 
 import numpy as np
 
+from punctures.errors import InvalidInput
 from punctures.recorder.conditions import N_CHAMBERS, Condition
+from punctures.recorder.hold import HoldStream
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
 from punctures.recorder.sim import imu as mpu
+from punctures.recorder.sim.closed_loop import ClosedLoopActuator, RegulatorParams
 from punctures.recorder.sim.engine import Integrator, RawTraces
 from punctures.recorder.sim.params import SimParams
 from punctures.recorder.sim.physics import BatchPhysics, RigUnit, sample_batch
@@ -55,6 +58,7 @@ class SimulatedRig(Rig):
         clock_ns: int = 0,
         rig_id: str | None = None,
         batch_size: int = DEFAULT_BATCH,
+        regulator: RegulatorParams | None = None,
     ) -> None:
         self.seed = check_int("seed", seed, 0, MAX_SEED)
         self.imu = imu or ImuConfig()
@@ -82,6 +86,12 @@ class SimulatedRig(Rig):
         self._pressure_seq = 0
         self._force_seq = 0
         self._description = self._describe()
+        # Closed-loop hold (failure recovery): the firmware's regulator and the state of
+        # the hold in progress, dropped by any episode, pre-inflation or close.
+        self.regulator = regulator or RegulatorParams()
+        self._hold: ClosedLoopActuator | None = None
+        self._holds = 0
+        self._valve_seq = 0
 
     # -- Rig interface -------------------------------------------------------------------
 
@@ -103,15 +113,107 @@ class SimulatedRig(Rig):
 
     def apply_condition(self, condition: Condition) -> None:
         self._condition = condition
+        if self._hold is not None:  # during a hold, a new hole opens from the next step
+            self._hold.set_punctures(_diameters(condition))
 
     def pre_inflate(self) -> None:
         """Every simulated episode starts pre-inflated; the time it takes is on the clock."""
+        self._hold = None
+
+    def close(self) -> None:
+        """All valves closed: a hold in progress ends (its state is dropped)."""
+        self._hold = None
+
+    @property
+    def valves_open(self) -> bool:
+        """Whether a hold in progress has any valve commanded or still open."""
+        return self._hold is not None and self._hold.valves_open
+
+    def hold(self, targets_kpa: Sequence[float | None], duration_s: float) -> HoldStream:
+        """Closed-loop pressure hold (`Rig.hold`; docs/simulator.md section 8)."""
+        stall = self.params.pneumatics.pump_stall_kpa
+        if len(targets_kpa) != N_CHAMBERS:
+            raise InvalidInput(
+                "targets_kpa", f"expected {N_CHAMBERS} targets, got {len(targets_kpa)}"
+            )
+        targets = np.array(
+            [
+                0.0
+                if t is None
+                else check_range(f"targets_kpa[{i + 1}]", t, 0.0, stall, unit="kPa (pump stall)")
+                for i, t in enumerate(targets_kpa)
+            ]
+        )
+        vent = np.array([t is None for t in targets_kpa])
+        duration_s = check_range(
+            "duration_s", duration_s, 0.0, 600.0, low_inclusive=False, unit="s"
+        )
+        if self._hold is None:
+            self._hold = ClosedLoopActuator(
+                self._integrator,
+                self._unit,
+                self.nominal_pressure_kpa,
+                _diameters(self._condition),
+                self._condition.contact,
+                self.regulator,
+                np.random.default_rng([self.seed, 2, self._holds]),
+            )
+            self._holds += 1
+        act = self._hold
+        start_step = act.step
+        n_steps = max(1, round(duration_s * 1e3 / self.params.dt_ms))
+        before = (act.cmd_in.copy(), act.cmd_ex.copy())
+        traces = act.advance(targets, vent, n_steps)
+        start_ns = self.clock_ns
+        dt_ns = round(self.params.dt_ms * 1e6)
+        step_t = start_ns + dt_ns * np.arange(n_steps, dtype=np.int64)
+
+        ps = self.params.pressure_sensor
+        every = max(1, round(1e3 / (ps.rate_hz * self.params.dt_ms)))
+        pick = np.flatnonzero((start_step + np.arange(n_steps)) % every == 0)
+        counts = np.rint(traces.measured_kpa[pick] * ps.counts_per_kpa + ps.offset_counts)
+        pressure = PressureSamples(
+            t_ns=step_t[pick],
+            seq=(self._pressure_seq + np.arange(len(pick))).astype(np.uint32),
+            counts=np.clip(counts, 0, 1023).astype(np.uint16),
+            scale_kpa=1.0 / ps.counts_per_kpa,
+            offset_counts=ps.offset_counts,
+        )
+        self._pressure_seq += len(pick)
+
+        force = None
+        if self.force_sensor:
+            fs = self.params.force_sensor
+            t_rel = np.arange(0.0, duration_s, 1.0 / fs.rate_hz)
+            idx = np.minimum((t_rel * 1e3 / self.params.dt_ms).astype(np.int64), n_steps - 1)
+            newton = traces.force_n[idx] + fs.noise_n * act.rng.standard_normal(len(idx))
+            force = ForceSamples(
+                t_ns=step_t[idx],
+                seq=(self._force_seq + np.arange(len(idx))).astype(np.uint32),
+                counts=np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32),
+                scale_n=fs.newton_per_count,
+                offset_counts=fs.offset_counts,
+            )
+            self._force_seq += len(idx)
+
+        valves = _switchings(traces.inlet_cmd, traces.exhaust_cmd, before, step_t)
+        self.clock_ns = start_ns + n_steps * dt_ns
+        return HoldStream(
+            start_ns=start_ns,
+            end_ns=self.clock_ns,
+            targets_kpa=tuple(None if v else float(t) for t, v in zip(targets, vent, strict=True)),
+            pressure=pressure,
+            force=force,
+            valves=valves,
+            info={"regulator": self.regulator.to_dict()},
+        )
 
     def run(self, protocol: Protocol, chamber: int) -> EpisodeStream:
         return next(iter(self.run_many([EpisodeRequest(protocol, chamber, self._condition)])))
 
     def run_many(self, requests: Sequence[EpisodeRequest]) -> Iterator[EpisodeStream]:
         """Integrate consecutive episodes of one protocol together, in batches."""
+        self._hold = None  # episodes start pre-inflated, as after the paper's pre-inflation
         for request in requests:
             self.check_chamber(request.chamber)
         for protocol, group in groupby(requests, key=lambda r: r.protocol):
@@ -260,6 +362,36 @@ class SimulatedRig(Rig):
             pressure=pressure,
             force=force,
         )
+
+
+def _diameters(condition: Condition) -> np.ndarray:
+    return np.array([condition.diameter_mm(c) for c in range(1, N_CHAMBERS + 1)])
+
+
+def _switchings(
+    inlet: np.ndarray,
+    exhaust: np.ndarray,
+    before: tuple[np.ndarray, np.ndarray],
+    step_t: np.ndarray,
+) -> ValveEvents:
+    """Valve events from the regulator's (N, K) commands: one per change of command
+    (`before`: the commands in force when the hold started)."""
+    times, chambers, kinds, opens = [], [], [], []
+    for kind, cmd, prev in ((INLET, inlet, before[0]), (EXHAUST, exhaust, before[1])):
+        change = np.diff(cmd.astype(np.int8), axis=0, prepend=prev.astype(np.int8)[None])
+        n, c = np.nonzero(change)
+        times.append(step_t[n])
+        chambers.append(c + 1)
+        kinds.append(np.full(len(n), kind))
+        opens.append(change[n, c] > 0)
+    t = np.concatenate(times)
+    order = np.argsort(t, kind="stable")
+    return ValveEvents(
+        t_ns=t[order].astype(np.int64),
+        chamber=np.concatenate(chambers)[order].astype(np.uint8),
+        valve=np.concatenate(kinds)[order].astype(np.uint8),
+        is_open=np.concatenate(opens)[order].astype(bool),
+    )
 
 
 def _sensor_times_ns(protocol: Protocol, rate_hz: float) -> np.ndarray:

@@ -1,0 +1,193 @@
+"""`punctures datasets ...`: build, list, show, verify, publish and import datasets.
+
+Every command takes `--catalog FILE` (default: catalog.yaml in the current folder, else
+the repository's) and reports with `--json` on stdout; progress and reports for people
+go to stderr. Exit codes: 0 success, 1 damaged data or a failed check, 2 bad input.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from punctures.cli.options import echo_json
+from punctures.errors import EXIT_DAMAGED
+
+app = typer.Typer(
+    help="Turn recordings into versioned Parquet datasets, check and publish them.",
+    no_args_is_help=True,
+)
+
+CATALOG = typer.Option(
+    None,
+    "--catalog",
+    help="The catalog file (default: catalog.yaml here, else the repository's).",
+)
+JSON = typer.Option(False, "--json", help="Print a machine-readable result on stdout.")
+
+
+def _catalog_path(value: Path | None) -> Path:
+    from punctures.datasets.catalog import default_catalog_path
+
+    return value if value is not None else default_catalog_path()
+
+
+@app.command()
+def build(
+    recipe: str = typer.Argument(
+        ..., help="Built-in recipe (dataset1, dataset2, dataset3, severity) or a YAML file."
+    ),
+    sources: list[Path] = typer.Option(..., "--from", help="Folder of recordings (repeatable)."),
+    version: str = typer.Option(..., "--version", help="Semantic version X.Y.Z of this build."),
+    name: str = typer.Option(None, "--name", help="Dataset name (default: the recipe's)."),
+    catalog: Path = CATALOG,
+    json: bool = JSON,
+) -> None:
+    """Build a dataset version from recordings and register it in the catalog."""
+    from punctures.datasets.build import build_dataset, stderr_progress
+    from punctures.datasets.recipes import load_recipe
+
+    r = load_recipe(recipe)
+    result = build_dataset(
+        r, list(sources), version, _catalog_path(catalog), name=name, progress=stderr_progress
+    )
+    for lo in result.left_out[:20]:
+        typer.echo(f"left out {lo.episode_id}: {lo.reason}", err=True)
+    if len(result.left_out) > 20:
+        typer.echo(f"... and {len(result.left_out) - 20} more episodes left out", err=True)
+    for f in result.report.files:
+        for p in f.problems:
+            typer.echo(f"{f.file}: {p}", err=True)
+    if json:
+        echo_json(result.to_dict())
+        return
+    e = result.entry
+    what = "built" if result.status == "created" else "already in the catalog, identical:"
+    typer.echo(f"{what} {e.ref}: {e.rows} episodes in {result.seconds:.1f} s")
+    for s in e.splits:
+        classes = ", ".join(f"{v} {k}" for k, v in s.classes.items())
+        typer.echo(f"  {s.name}: {s.rows} rows ({classes}) {s.path}")
+
+
+@app.command(name="list")
+def list_(catalog: Path = CATALOG, json: bool = JSON) -> None:
+    """List every dataset version in the catalog."""
+    from punctures.datasets.catalog import load_catalog
+
+    cat = load_catalog(_catalog_path(catalog), must_exist=False)
+    rows = [
+        {
+            "dataset": e.ref,
+            "rows": e.rows,
+            "splits": {s.name: s.rows for s in e.splits},
+            "created_utc": e.created_utc,
+        }
+        for e in cat.entries
+    ]
+    if json:
+        echo_json(rows)
+        return
+    if not rows:
+        typer.echo(f"no datasets in {cat.path}")
+    for r in rows:
+        splits = ", ".join(f"{k} {v}" for k, v in r["splits"].items())
+        typer.echo(f"{r['dataset']:<24} {r['rows']:>6} episodes ({splits})  {r['created_utc']}")
+
+
+@app.command()
+def show(
+    ref: str = typer.Argument(..., metavar="NAME@VERSION"),
+    catalog: Path = CATALOG,
+    json: bool = JSON,
+) -> None:
+    """Show one version: recipe, sources, splits with counts and checksums."""
+    from punctures.datasets.catalog import load_catalog
+    from punctures.yamlio import dump_yaml
+
+    cat = load_catalog(_catalog_path(catalog))
+    entry = cat.get(ref)
+    if json:
+        echo_json(entry.to_dict())
+        return
+    typer.echo(dump_yaml(entry.to_dict()).rstrip())
+
+
+@app.command()
+def verify(
+    ref: str = typer.Argument(None, metavar="[NAME@VERSION]", help="One version (default: all)."),
+    catalog: Path = CATALOG,
+    json: bool = JSON,
+) -> None:
+    """Re-hash the split files; name every file that changed or went missing (exit 1)."""
+    from punctures.datasets.catalog import load_catalog, verify_entry
+
+    cat = load_catalog(_catalog_path(catalog))
+    entries = [cat.get(ref)] if ref else cat.entries
+    results = [verify_entry(cat, e) for e in entries]
+    if json:
+        echo_json({"ok": all(r.ok for r in results), "datasets": [r.to_dict() for r in results]})
+    else:
+        if not results:
+            typer.echo(f"no datasets in {cat.path}")
+        for r in results:
+            if r.ok:
+                typer.echo(f"ok {r.ref}")
+            for p in r.problems:
+                typer.echo(f"error: {r.ref}: {p}", err=True)
+    if not all(r.ok for r in results):
+        bad = [r.ref for r in results if not r.ok]
+        if not json:
+            typer.echo(
+                f"error: {len(bad)} dataset version(s) do not match {cat.path.name}: "
+                f"{', '.join(bad)}; restore the files or rebuild under a new version",
+                err=True,
+            )
+        raise typer.Exit(EXIT_DAMAGED)
+
+
+@app.command()
+def publish(
+    ref: str = typer.Argument(..., metavar="NAME@VERSION"),
+    out: Path = typer.Option(..., "--out", help="New folder to write."),
+    catalog: Path = CATALOG,
+    json: bool = JSON,
+) -> None:
+    """Write a self-contained folder with the splits and a Hugging Face dataset card."""
+    from punctures.datasets.catalog import load_catalog
+    from punctures.datasets.publish import publish as do_publish
+
+    cat = load_catalog(_catalog_path(catalog))
+    entry = cat.get(ref)
+    folder = do_publish(cat, entry, out)
+    if json:
+        echo_json(
+            {
+                "dataset": entry.ref,
+                "out": str(folder),
+                "splits": {s.name: s.rows for s in entry.splits},
+            }
+        )
+        return
+    typer.echo(f"published {entry.ref} to {folder}")
+
+
+@app.command(name="import-csv")
+def import_csv(
+    mapping: Path = typer.Argument(..., metavar="MAPPING.yaml"),
+    out: Path = typer.Option(..., "--out", help="New campaign folder to write (MCAP)."),
+    catalog: Path = CATALOG,
+    json: bool = JSON,
+) -> None:
+    """Convert CSV files recorded elsewhere into a campaign folder of MCAP recordings."""
+    from punctures.datasets.csv_import import import_csv as do_import
+    from punctures.datasets.csv_import import load_mapping
+
+    del catalog  # accepted like every datasets command; importing does not touch it
+    result = do_import(load_mapping(mapping), out)
+    if json:
+        echo_json(result.to_dict())
+        return
+    typer.echo(
+        f"imported {result.episodes} episodes from {result.files} CSV files into {result.out}"
+    )

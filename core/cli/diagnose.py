@@ -1,0 +1,115 @@
+"""`punctures diagnose` and `punctures recover`: the online diagnosis and failure recovery."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from punctures.cli.options import condition_from_options, echo_json
+from punctures.errors import InvalidInput
+
+
+def _open_rig(spec: str, seed: int):
+    from punctures.recorder.runner import make_rig
+
+    return make_rig(spec, seed, 0, False)
+
+
+def diagnose(
+    rig: str = typer.Option("sim", "--rig", help="'sim' (the simulated rig) or 'serial:PORT'."),
+    models: Path = typer.Option(..., "--models", help="A models folder from `punctures train`."),
+    detector: str = typer.Option(
+        "response-ratio", "--detector", help="Detector key to decide with."
+    ),
+    severity_source: str = typer.Option(
+        "auto", "--severity-source", help="auto (pressure when the rig has it), pressure or imu."
+    ),
+    puncture: list[str] = typer.Option(
+        [], "--puncture", help="CHAMBER:DIAMETER_MM on the simulated rig (repeatable)."
+    ),
+    contact: bool = typer.Option(False, "--contact", help="Tip on the object (simulated rig)."),
+    out: Path | None = typer.Option(None, "--out", help="Record the sweep as a campaign here."),
+    seed: int = typer.Option(0, "--seed", help="Simulated rig seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Sweep the seven chambers and report each: working or punctured, severity, keep/exclude."""
+    from punctures.pipeline.diagnosis import diagnose as run
+    from punctures.pipeline.model_store import load_models
+
+    condition = condition_from_options(puncture, contact)
+    if rig != "sim" and (puncture or contact):
+        raise InvalidInput("--puncture", "only the simulated rig can be given a condition")
+    model_set = load_models(models)
+    with _open_rig(rig, seed) as r:
+        r.apply_condition(condition)
+        result, _ = run(
+            r,
+            model_set,
+            condition=condition,
+            detector=detector,
+            severity_source=severity_source,
+            record_to=out,
+            seed=seed,
+            rig_spec=rig,
+        )
+    if as_json:
+        echo_json(result.to_dict())
+    else:
+        typer.echo(result.table())
+        if out is not None:
+            typer.echo(f"sweep recorded in {out}")
+
+
+def recover(
+    rig: str = typer.Option("sim", "--rig", help="Only 'sim': the closed-loop experiment."),
+    scenario: str = typer.Option(
+        ..., "--scenario", help="severe, two-punctures, minor, unrecoverable."
+    ),
+    out: Path = typer.Option(..., "--out", help="Folder for recovery.mcap, .png, summary.json."),
+    models: Path | None = typer.Option(
+        None, "--models", help="Models folder (default: train small ones on the simulator)."
+    ),
+    config: Path | None = typer.Option(None, "--config", help="RecoveryConfig YAML."),
+    seed: int = typer.Option(0, "--seed", help="Simulated rig seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Run a failure-recovery scenario on the simulated rig and write its record and plot."""
+    from punctures.pipeline.model_store import load_models
+    from punctures.pipeline.recovery import (
+        RecoveryConfig,
+        RecoveryController,
+        get_scenario,
+        write_outputs,
+    )
+    from punctures.yamlio import load_yaml
+
+    chosen = get_scenario(scenario)
+    cfg = (
+        RecoveryConfig.from_dict(load_yaml(config) or {}, "config") if config else RecoveryConfig()
+    )
+    if rig != "sim":
+        raise InvalidInput("--rig", "recovery scenarios run on the simulated rig only (--rig sim)")
+    if models is None:
+        raise InvalidInput(
+            "--models", "give a models folder (`punctures reproduce --quick` makes one)"
+        )
+    model_set = load_models(models)
+    if out.exists() and any(out.iterdir()):
+        raise InvalidInput("--out", f"{out} is not empty; choose an empty or new folder")
+    with _open_rig(rig, seed) as r:
+        controller = RecoveryController(r, model_set, cfg, record_dir=out, seed=seed)
+        result = controller.run(chosen)
+    paths = write_outputs(result, out)
+    if as_json:
+        echo_json(result.to_dict())
+        return
+    for t, text in result.timeline.events:
+        typer.echo(f"{t:7.2f} s  {text}")
+    if result.diagnosis:
+        typer.echo(result.diagnosis.table())
+    typer.echo(
+        f"outcome: {result.outcome}: {result.message}; f_ref {result.f_ref_n:.4f} N, "
+        f"final {result.final_force_n:.4f} N"
+    )
+    typer.echo(f"wrote {', '.join(str(p) for p in paths.values())}")

@@ -1,0 +1,96 @@
+"""`punctures train` and `punctures evaluate`: the paper's detectors and severity model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from punctures.cli.options import echo_json
+
+CATALOG = typer.Option(
+    None,
+    "--catalog",
+    help="catalog.yaml to resolve NAME@VERSION (default: ./catalog.yaml, else the repository's).",
+)
+
+
+def train(
+    dataset: str = typer.Argument(
+        ..., help="Detection dataset NAME@VERSION (its train split), e.g. dataset1@1.0.0."
+    ),
+    out: Path = typer.Option(..., "--out", help="Folder for the trained models."),
+    severity: str = typer.Option(
+        None, "--severity", help="Severity dataset NAME@VERSION for the severity model."
+    ),
+    catalog: Path = CATALOG,
+    json: bool = typer.Option(False, "--json", help="Print the trained models' summary as JSON."),
+) -> None:
+    """Train the detectors on working episodes of the train split (and the severity model)."""
+    from punctures.pipeline import workflow
+    from punctures.pipeline.model_store import save_models
+
+    models = workflow.train(dataset, severity, catalog)
+    save_models(models, out)
+    summary = {
+        "models": str(out),
+        "dataset": models.dataset,
+        "detectors": {
+            t.key: {
+                "deployable_threshold": t.threshold,
+                "features": list(t.selection.names) if t.selection else "response ratios",
+            }
+            for t in models.detectors
+        },
+        "severity": None
+        if models.severity is None
+        else {"t_min_s": models.severity.t_min_, "t_max_s": models.severity.t_max_},
+    }
+    if json:
+        echo_json(summary)
+    else:
+        typer.echo(
+            f"trained {len(models.detectors)} detectors{' and the severity model' if models.severity else ''} into {out}"
+        )
+
+
+def evaluate(
+    models: Path = typer.Argument(..., help="Folder written by `punctures train`."),
+    on: list[str] = typer.Option(
+        ..., "--on", help="NAME@VERSION[:split] to evaluate on (test split by default); repeat."
+    ),
+    report: Path = typer.Option(
+        ..., "--report", help="Folder for report.md, metrics.json and figures."
+    ),
+    catalog: Path = CATALOG,
+    json: bool = typer.Option(
+        False, "--json", help="Print metrics.json's side-by-side table on stdout."
+    ),
+) -> None:
+    """Evaluate trained models and write the report beside the paper's numbers."""
+    from punctures.pipeline import workflow
+    from punctures.pipeline.model_store import load_models
+    from punctures.pipeline.report import side_by_side, write_report
+
+    evaluation = workflow.evaluate(load_models(models), list(on), catalog)
+    path = write_report(evaluation, report)
+    rows = side_by_side(evaluation)
+    if json:
+        echo_json(
+            [
+                dict(zip(("result", "paper", "paper_rule", "deployable_rule"), r, strict=True))
+                for r in rows
+            ]
+        )
+        return
+    print_table(rows, evaluation.simulated)
+    typer.echo(f"report: {path}")
+
+
+def print_table(rows: list[tuple[str, str, str, str]], simulated: bool) -> None:
+    for result, paper, paper_rule, deployable in rows:
+        typer.echo(
+            f"{result}\n    paper:                 {paper}\n    this run (paper rule): {paper_rule}\n    this run (deployable): {deployable}"
+        )
+    if simulated:
+        typer.echo("Simulated-rig numbers are simulator results, not results of a real actuator.")

@@ -1,0 +1,365 @@
+"""catalog.yaml: every dataset version built, what it was built from, and its checksums.
+
+Model (typed, validated on load so a hand-edited or tampered catalog is refused with the
+entry and field named):
+
+    format: punctures-catalog/1
+    datasets:
+      - name: dataset1
+        version: 1.0.0
+        created_utc: '2026-01-01T12:00:00Z'
+        code_version: softbot-punctures 0.1.0 (git 1a2b3c4d)
+        recipe_sha256: ...
+        recipe: {...every field, defaults filled in...}
+        sources: [{file, sha256, bytes, campaign, campaign_id, episodes}]
+        left_out: {count: 0, episodes: [{episode_id, source, reason}]}
+        splits: [{name, path, rows, bytes, sha256, classes: {working: n, punctured: n}}]
+
+Rules: a version is immutable (same name and version, other content: refused); split
+paths are relative to the catalog's folder, and no path may leave it (no absolute path,
+no `..`, no symlink pointing out). Writing is atomic (temporary file, fsync, rename)
+under an exclusive lock, and always the last step of a build, so a failed build leaves
+the catalog as it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import os
+import re
+import subprocess
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+from punctures import __version__
+from punctures.errors import DamagedData, InvalidInput
+from punctures.yamlio import dump_yaml, load_yaml
+
+FORMAT = "punctures-catalog/1"
+VERSION_RE = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)$")
+HEADER = (
+    "# The dataset catalog: every dataset version built here, with its recipe, sources\n"
+    "# and checksums (DESIGN section 6, docs/datasets.md). Written by `punctures datasets\n"
+    "# build`; do not edit by hand.\n"
+)
+LEFT_OUT_LISTED = 200  # left-out episodes named in the catalog; the count is always exact
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    file: str  # <campaign folder>/<session file> (shown, never opened)
+    sha256: str
+    bytes: int
+    campaign: str
+    campaign_id: str
+    episodes: int  # episodes of this file in the dataset
+
+
+@dataclass(frozen=True)
+class SplitEntry:
+    name: str
+    path: str  # relative to the catalog's folder, POSIX separators
+    rows: int
+    bytes: int
+    sha256: str
+    classes: dict[str, int]
+
+
+@dataclass(frozen=True)
+class DatasetEntry:
+    name: str
+    version: str
+    created_utc: str
+    code_version: str
+    recipe_sha256: str
+    recipe: dict[str, Any]
+    sources: tuple[SourceFile, ...]
+    splits: tuple[SplitEntry, ...]
+    left_out: dict[str, Any] = field(default_factory=lambda: {"count": 0, "episodes": []})
+
+    @property
+    def ref(self) -> str:
+        return f"{self.name}@{self.version}"
+
+    @property
+    def rows(self) -> int:
+        return sum(s.rows for s in self.splits)
+
+    def content(self) -> dict[str, Any]:
+        """What must be equal for two builds to be 'the same version'."""
+        return {
+            "recipe_sha256": self.recipe_sha256,
+            "sources": sorted((s.sha256, s.episodes) for s in self.sources),
+            "splits": [(s.name, s.rows, s.sha256) for s in self.splits],
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["sources"] = [asdict(s) for s in self.sources]
+        d["splits"] = [asdict(s) for s in self.splits]
+        return d
+
+
+def check_version(version: str) -> str:
+    if not isinstance(version, str) or not VERSION_RE.match(version):
+        raise InvalidInput("--version", f"{version!r} is not a semantic version X.Y.Z, e.g. 1.0.0")
+    return version
+
+
+def parse_ref(ref: str) -> tuple[str, str]:
+    """NAME@VERSION, both checked."""
+    from punctures.datasets.recipes import check_name
+
+    name, sep, version = ref.partition("@")
+    if not sep:
+        raise InvalidInput("NAME@VERSION", f"{ref!r} has no @VERSION, e.g. dataset1@1.0.0")
+    check_name("NAME@VERSION", name)
+    if not VERSION_RE.match(version):
+        raise InvalidInput("NAME@VERSION", f"{version!r} is not a version X.Y.Z in {ref!r}")
+    return name, version
+
+
+def safe_path(root: Path, rel: str, where: str) -> Path:
+    """`root / rel`, refusing any path that could leave `root`."""
+    p = PurePosixPath(rel) if isinstance(rel, str) else None
+    if p is None or not rel or "\\" in rel or p.is_absolute() or ".." in p.parts:
+        raise DamagedData(
+            f"{where}: path {rel!r} points outside the catalog folder {root}; a catalog may "
+            "only name files below its own folder (restore catalog.yaml from version control)"
+        )
+    full = root / Path(*p.parts)
+    try:
+        resolved = full.resolve()
+    except OSError:  # pragma: no cover - resolve(strict=False) rarely fails
+        resolved = full
+    if resolved != root.resolve() and root.resolve() not in resolved.parents:
+        raise DamagedData(
+            f"{where}: path {rel!r} resolves to {resolved}, outside the catalog folder {root} "
+            "(a symbolic link?); a catalog may only name files below its own folder"
+        )
+    return full
+
+
+def _entry(data: Any, where: str, root: Path) -> DatasetEntry:
+    def need(d: Any, key: str, kind: type | tuple[type, ...], at: str) -> Any:
+        if not isinstance(d, dict) or key not in d or not isinstance(d[key], kind):
+            raise DamagedData(f"{at}.{key}: missing or of the wrong type; the catalog is damaged")
+        return d[key]
+
+    try:
+        sources = tuple(
+            SourceFile(**{k: need(s, k, t, f"{where}.sources[{i}]") for k, t in _SOURCE_TYPES})
+            for i, s in enumerate(need(data, "sources", list, where))
+        )
+        splits = []
+        for i, s in enumerate(need(data, "splits", list, where)):
+            at = f"{where}.splits[{i}]"
+            entry = SplitEntry(**{k: need(s, k, t, at) for k, t in _SPLIT_TYPES})
+            safe_path(root, entry.path, f"{at}.path")
+            splits.append(entry)
+        entry = DatasetEntry(
+            name=need(data, "name", str, where),
+            version=str(need(data, "version", str, where)),
+            created_utc=str(need(data, "created_utc", str, where)),
+            code_version=str(need(data, "code_version", str, where)),
+            recipe_sha256=need(data, "recipe_sha256", str, where),
+            recipe=need(data, "recipe", dict, where),
+            sources=sources,
+            splits=tuple(splits),
+            left_out=data.get("left_out") or {"count": 0, "episodes": []},
+        )
+    except TypeError as err:
+        raise DamagedData(f"{where}: {err}; the catalog is damaged") from None
+    if not VERSION_RE.match(entry.version):
+        raise DamagedData(f"{where}.version: {entry.version!r} is not X.Y.Z")
+    return entry
+
+
+_SOURCE_TYPES = (
+    ("file", str),
+    ("sha256", str),
+    ("bytes", int),
+    ("campaign", str),
+    ("campaign_id", str),
+    ("episodes", int),
+)
+_SPLIT_TYPES = (
+    ("name", str),
+    ("path", str),
+    ("rows", int),
+    ("bytes", int),
+    ("sha256", str),
+    ("classes", dict),
+)
+
+
+@dataclass
+class Catalog:
+    path: Path
+    entries: list[DatasetEntry]
+
+    @property
+    def root(self) -> Path:
+        return self.path.parent
+
+    def find(self, name: str, version: str) -> DatasetEntry | None:
+        for e in self.entries:
+            if e.name == name and e.version == version:
+                return e
+        return None
+
+    def get(self, ref: str) -> DatasetEntry:
+        name, version = parse_ref(ref)
+        entry = self.find(name, version)
+        if entry is None:
+            have = sorted(e.version for e in self.entries if e.name == name)
+            hint = (
+                f"versions of {name}: {', '.join(have)}"
+                if have
+                else "see `punctures datasets list`"
+            )
+            raise InvalidInput(ref, f"no such dataset version in {self.path}; {hint}")
+        return entry
+
+    def split_path(self, entry: DatasetEntry, split: SplitEntry) -> Path:
+        return safe_path(self.root, split.path, f"{entry.ref} split {split.name}")
+
+    def to_yaml(self) -> str:
+        return HEADER + dump_yaml(
+            {"format": FORMAT, "datasets": [e.to_dict() for e in self.entries]}
+        )
+
+
+def load_catalog(path: Path, *, must_exist: bool = True) -> Catalog:
+    """Read and validate a catalog; a missing file is an empty catalog unless required."""
+    if not path.exists():
+        if must_exist:
+            raise InvalidInput(
+                str(path), "no catalog here; build a dataset first or pass --catalog FILE"
+            )
+        return Catalog(path, [])
+    data = load_yaml(path)
+    if data is None:
+        data = {"datasets": []}
+    if not isinstance(data, dict) or not isinstance(data.get("datasets", []), list):
+        raise DamagedData(f"{path}: not a dataset catalog (expected a `datasets:` list)")
+    if data.get("format", FORMAT) != FORMAT:
+        raise DamagedData(f"{path}: catalog format {data.get('format')!r}, expected {FORMAT}")
+    entries = [
+        _entry(d, f"{path.name}: datasets[{i}]", path.parent)
+        for i, d in enumerate(data.get("datasets") or [])
+    ]
+    seen: set[str] = set()
+    for e in entries:
+        if e.ref in seen:
+            raise DamagedData(f"{path}: {e.ref} is listed twice; the catalog is damaged")
+        seen.add(e.ref)
+    return Catalog(path, entries)
+
+
+@contextlib.contextmanager
+def locked(path: Path) -> Iterator[None]:
+    """An exclusive lock beside the catalog, held while it is read, checked and written."""
+    lock = path.with_name(path.name + ".lock")
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a file so that readers see the old or the new content, never a mixture."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    with contextlib.suppress(OSError):
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def save_catalog(catalog: Catalog) -> None:
+    write_atomic(catalog.path, catalog.to_yaml().encode("utf-8"))
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def code_version() -> str:
+    """The package version, plus the git commit when run from a checkout."""
+    text = f"softbot-punctures {__version__}"
+    repo = Path(__file__).resolve().parent.parent
+    if (repo / ".git").exists():
+        try:
+            out = subprocess.run(
+                ["git", "-C", str(repo), "describe", "--always", "--dirty", "--abbrev=12"],
+                capture_output=True,
+                text=True,
+                timeout=5,
+                check=False,
+            )
+            if out.returncode == 0 and out.stdout.strip():
+                text += f" (git {out.stdout.strip()})"
+        except (OSError, subprocess.SubprocessError):
+            pass
+    return text
+
+
+@dataclass
+class VerifyResult:
+    ref: str
+    ok: bool
+    problems: list[str]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dataset": self.ref, "ok": self.ok, "problems": self.problems}
+
+
+def verify_entry(catalog: Catalog, entry: DatasetEntry) -> VerifyResult:
+    """Re-hash every split of a version; name each file that changed or went missing."""
+    problems: list[str] = []
+    for split in entry.splits:
+        path = catalog.split_path(entry, split)
+        shown = split.path
+        if not path.is_file():
+            problems.append(f"{shown} is missing (split {split.name})")
+            continue
+        size = path.stat().st_size
+        digest = sha256_file(path)
+        if digest != split.sha256:
+            problems.append(
+                f"{shown} changed: sha256 {digest[:16]}..., catalog says {split.sha256[:16]}... "
+                f"({size} bytes, catalog says {split.bytes})"
+            )
+    return VerifyResult(entry.ref, not problems, problems)
+
+
+def default_catalog_path() -> Path:
+    """catalog.yaml in the current folder, else the repository's (a source checkout)."""
+    here = Path.cwd() / "catalog.yaml"
+    if here.exists():
+        return here
+    repo = Path(__file__).resolve().parent.parent / "catalog.yaml"
+    if repo.exists():
+        return repo
+    return here

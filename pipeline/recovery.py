@@ -1,0 +1,579 @@
+"""Failure recovery (paper, section IV-C, Fig. 7): keep the tip force with the intact chambers.
+
+The tip force f is the controlled variable. In normal operation every chamber is held
+at P0 (the rig's nominal pressure) and f = f_ref. When |f - f_ref| > eps_th the
+controller waits `delay_s` (the paper's short delay, so the transient of the failure
+itself does not trigger a wrong diagnosis), runs the chamber sweep (`diagnosis`),
+excludes every chamber whose severity is at or above the limit (0.3) and raises the
+remaining chambers' pressure equally, P = P0 + u, with a PI loop on the force error,
+
+    u = kp e + ki integral(e dt),  e = f_ref - f,  clamped to [-P0, p_limit - P0]
+
+(anti-windup: the integral stops while u is clamped). Recovered: |f - f_ref| within
+`tolerance_n` for `settle_s`. Unreachable: u at the pressure limit with f still below
+f_ref - tolerance for `saturation_s`; the controller says so and holds that state, the
+largest force the limit allows (the best safe state). The pressure limit is never
+exceeded: targets are clamped before they reach the rig, and the rig's regulator
+overshoots a target by less than its exhaust band.
+
+The rig does the fast part (its firmware regulates each chamber's pressure at 1 kHz,
+`Rig.hold`); this host loop runs at `period_s` on the mean force of the last
+`force_window_s`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from punctures.errors import InvalidInput
+from punctures.pipeline.diagnosis import (
+    DEFAULT_DETECTOR,
+    SEVERITY_LIMIT,
+    Diagnosis,
+    check_compatible,
+    diagnose,
+)
+from punctures.pipeline.model_store import ModelSet
+from punctures.recorder.conditions import Condition
+from punctures.recorder.hold import HoldStream
+from punctures.recorder.rig import Rig
+from punctures.validate import check_range, from_mapping
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """The controller's parameters (docs/recovery.md). The paper gives the severity limit
+    (0.3) and the structure; every other value is ours, chosen on the simulated rig."""
+
+    f_ref_n: float | None = None  # None: the tip force measured at P0 before any failure
+    eps_th_n: float = 0.008  # trigger: ~4x the load cell's 2 mN noise, ~17 % of f_ref
+    delay_s: float = 0.5  # settling delay before the sweep (paper: "a short delay")
+    severity_limit: float = SEVERITY_LIMIT  # paper IV-C
+    pressure_limit_kpa: float = 40.0  # below the 44 kPa the valves still fill (0.8 x stall)
+    limit_margin_kpa: float = 2.0  # targets stay this far below it: regulator overshoot, noise
+    kp_kpa_per_n: float = 60.0  # PI on the force error: the plant gain is ~0.004-0.007
+    ki_kpa_per_n_s: float = 250.0  # N/kPa, so ki gives a ~1 s closed-loop time constant
+    period_s: float = 0.02  # host loop, 50 Hz
+    force_window_s: float = 0.1  # mean over the load cell's last ~8 samples
+    tolerance_n: float = 0.003  # recovered: within this of f_ref ...
+    settle_s: float = 1.0  # ... for this long
+    saturation_s: float = 2.0  # at the limit and still short this long: unreachable
+    max_recovery_s: float = 30.0  # give up (as unreachable) after this long
+    detector: str = DEFAULT_DETECTOR
+    severity_source: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.f_ref_n is not None:
+            check_range("f_ref_n", self.f_ref_n, 0.0, 50.0, low_inclusive=False, unit="N")
+        check_range("eps_th_n", self.eps_th_n, 0.0, 10.0, low_inclusive=False, unit="N")
+        check_range("delay_s", self.delay_s, 0.0, 60.0, unit="s")
+        check_range("severity_limit", self.severity_limit, 0.0, 1.0)
+        check_range("pressure_limit_kpa", self.pressure_limit_kpa, 0.0, 200.0, unit="kPa")
+        check_range("limit_margin_kpa", self.limit_margin_kpa, 0.0, 20.0, unit="kPa")
+        check_range("kp_kpa_per_n", self.kp_kpa_per_n, 0.0, 1e5)
+        check_range("ki_kpa_per_n_s", self.ki_kpa_per_n_s, 0.0, 1e6)
+        check_range("period_s", self.period_s, 0.001, 1.0, unit="s")
+        check_range("force_window_s", self.force_window_s, 0.0, 5.0, low_inclusive=False)
+        check_range("tolerance_n", self.tolerance_n, 0.0, 10.0, low_inclusive=False, unit="N")
+        check_range("settle_s", self.settle_s, 0.0, 60.0, unit="s")
+        check_range("saturation_s", self.saturation_s, 0.0, 60.0, unit="s")
+        check_range("max_recovery_s", self.max_recovery_s, 0.1, 600.0, unit="s")
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "config") -> RecoveryConfig:
+        """From a YAML mapping; unknown fields are refused."""
+        return from_mapping(cls, data, where)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop experiment on the simulated rig: a failure at a given time."""
+
+    name: str
+    punctures: dict[int, float]
+    description: str
+    failure_s: float = 3.0  # after the start of the run (the rig holds P0 from 0)
+    routine_check_s: float | None = None  # a diagnosis at this time even without a trigger
+    hold_after_s: float = 3.0  # keep holding after recovery (or the verdict), for the plot
+    end_s: float = 12.0  # without a trigger or check, the run ends here
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario("severe", {3: 2.0}, "one severe puncture: chamber 3, 2.00 mm (alpha ~1)"),
+        Scenario(
+            "two-punctures",
+            {4: 2.0, 6: 1.06},
+            "the paper's case: chambers 4 (2.00 mm) and 6 (1.06 mm, alpha ~0.8)",
+        ),
+        Scenario(
+            "minor",
+            {2: 0.3},
+            "a minor puncture: chamber 2, 0.30 mm (alpha ~0.05); the regulator holds its "
+            "pressure, the force barely moves, so a routine diagnosis at 6 s finds and keeps it",
+            routine_check_s=6.0,
+        ),
+        Scenario(
+            "unrecoverable",
+            {1: 2.0, 2: 2.0, 3: 1.3},
+            "too many failures: chambers 1, 2 (2.00 mm) and 3 (1.30 mm), the three nearest "
+            "the base, carry most of the bending",
+        ),
+    )
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    if name not in SCENARIOS:
+        raise InvalidInput(
+            "--scenario", f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}"
+        )
+    return SCENARIOS[name]
+
+
+@dataclass
+class Timeline:
+    """Everything the run saw, for the plot, the MCAP file and the summary."""
+
+    holds: list[HoldStream] = field(default_factory=list)
+    ticks_t_s: list[float] = field(default_factory=list)
+    ticks_force_n: list[float] = field(default_factory=list)
+    ticks_u_kpa: list[float] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+    sweeps: list[tuple[float, float]] = field(default_factory=list)  # (start, end) s
+
+
+@dataclass
+class RecoveryResult:
+    scenario: Scenario
+    config: RecoveryConfig
+    f_ref_n: float
+    nominal_kpa: float
+    outcome: str  # "recovered", "unreachable", "not-needed"
+    diagnosis: Diagnosis | None
+    final_force_n: float
+    final_targets_kpa: tuple[float | None, ...]
+    max_pressure_kpa: float  # the highest pressure measured in any chamber after recovery began
+    timeline: Timeline
+    settled_at_s: float | None = None
+    message: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario.name,
+            "description": self.scenario.description,
+            "punctures": {str(k): v for k, v in self.scenario.punctures.items()},
+            "outcome": self.outcome,
+            "message": self.message,
+            "f_ref_n": self.f_ref_n,
+            "final_force_n": self.final_force_n,
+            "final_error_n": self.final_force_n - self.f_ref_n,
+            "tolerance_n": self.config.tolerance_n,
+            "settled_at_s": self.settled_at_s,
+            "nominal_kpa": self.nominal_kpa,
+            "pressure_limit_kpa": self.config.pressure_limit_kpa,
+            "final_targets_kpa": list(self.final_targets_kpa),
+            "max_pressure_kpa": self.max_pressure_kpa,
+            "events": [{"t_s": t, "event": e} for t, e in self.timeline.events],
+            "diagnosis": self.diagnosis.to_dict() if self.diagnosis else None,
+            "config": self.config.to_dict(),
+        }
+
+
+class RecoveryController:
+    """The host loop of module docstring, driving a rig that supports `hold`."""
+
+    def __init__(
+        self,
+        rig: Rig,
+        models: ModelSet,
+        config: RecoveryConfig,
+        *,
+        record_dir: Path | None = None,
+        seed: int = 0,
+    ) -> None:
+        desc = rig.describe()
+        if not desc.has_force:
+            raise InvalidInput(
+                "--rig", "recovery needs a tip-force sensor and this rig has none (force_rate_hz)"
+            )
+        if config.pressure_limit_kpa < desc.nominal_pressure_kpa:
+            raise InvalidInput(
+                "pressure_limit_kpa",
+                f"{config.pressure_limit_kpa:g} kPa is below the rig's nominal pressure "
+                f"{desc.nominal_pressure_kpa:g} kPa; the chambers could not even hold P0",
+            )
+        check_compatible(models, desc, config.detector)
+        self.rig, self.models, self.config = rig, models, config
+        self.p0 = desc.nominal_pressure_kpa
+        self.record_dir, self.seed = record_dir, seed
+        self.timeline = Timeline()
+        self.clock0_ns = getattr(rig, "clock_ns", 0)
+
+    # -- helpers ------------------------------------------------------------------------
+
+    def _t(self, ns: int) -> float:
+        return (ns - self.clock0_ns) * 1e-9
+
+    def _hold(self, targets: tuple[float | None, ...], duration_s: float) -> HoldStream:
+        safe = tuple(
+            None
+            if t is None
+            else min(t, self.config.pressure_limit_kpa - self.config.limit_margin_kpa)
+            for t in targets
+        )
+        h = self.rig.hold(safe, duration_s)
+        self.timeline.holds.append(h)
+        return h
+
+    def _force(self) -> float:
+        """Mean tip force over the last `force_window_s` of the holds so far."""
+        window = round(self.config.force_window_s * 1e9)
+        end = self.timeline.holds[-1].end_ns
+        vals: list[np.ndarray] = []
+        for h in reversed(self.timeline.holds):
+            if h.force is None or h.end_ns < end - window:
+                break
+            vals.append(h.force.newton[h.force.t_ns >= end - window])
+        f = np.concatenate(vals) if vals else np.array([])
+        return float(f.mean()) if len(f) else float("nan")
+
+    def _tick(self, targets: tuple[float | None, ...], u: float = 0.0) -> float:
+        h = self._hold(targets, self.config.period_s)
+        f = self._force()
+        self.timeline.ticks_t_s.append(self._t(h.end_ns))
+        self.timeline.ticks_force_n.append(f)
+        self.timeline.ticks_u_kpa.append(u)
+        return f
+
+    def _event(self, text: str) -> None:
+        end = getattr(self.rig, "clock_ns", None)
+        if end is None:
+            end = self.timeline.holds[-1].end_ns if self.timeline.holds else self.clock0_ns
+        self.timeline.events.append((self._t(end), text))
+
+    # -- the experiment -----------------------------------------------------------------
+
+    def run(self, scenario: Scenario) -> RecoveryResult:
+        cfg, rig, p0 = self.config, self.rig, self.p0
+        n = rig.describe().n_chambers
+        rig.apply_condition(Condition(contact=True))
+        nominal = tuple([p0] * n)
+        # Normal operation: every chamber at P0; f_ref is what that gives (unless set).
+        self._hold(nominal, 1.0)
+        f_measured = self._tick(nominal)
+        f_ref = cfg.f_ref_n if cfg.f_ref_n is not None else self._mean_force_last(0.5)
+        self._event(f"normal operation at P0 = {p0:g} kPa, f = {f_measured:.4f} N")
+        failed = Condition(punctures=scenario.punctures, contact=True)
+        broken = trigger_t = None
+        while True:
+            t = self.timeline.ticks_t_s[-1]
+            if broken is None and t >= scenario.failure_s:
+                rig.apply_condition(failed)
+                broken = t
+                self._event(f"failure: {_holes(scenario.punctures)}")
+            f = self._tick(nominal)
+            t = self.timeline.ticks_t_s[-1]
+            if abs(f - f_ref) > cfg.eps_th_n:
+                trigger_t = t
+                self._event(
+                    f"|f - f_ref| = {abs(f - f_ref):.4f} N > eps_th: diagnosis in {cfg.delay_s:g} s"
+                )
+                if cfg.delay_s > 0:
+                    self._hold(nominal, cfg.delay_s)
+                break
+            if scenario.routine_check_s is not None and t >= scenario.routine_check_s:
+                self._event("routine diagnosis (force within eps_th)")
+                break
+            if t >= scenario.end_s:
+                return self._result(scenario, f_ref, "not-needed", None, nominal, None)
+        diagnosis = self._diagnose(failed)
+        keep = [c.chamber for c in diagnosis.chambers if c.decision == "keep"]
+        self._event(
+            f"diagnosis: punctured {list(diagnosis.punctured) or 'none'}, "
+            f"excluded {list(diagnosis.excluded) or 'none'}"
+        )
+        # The sweep ends with the actuator pre-inflated (punctured chambers empty): let
+        # the regulator bring the chambers it keeps back to P0 before judging the force.
+        after = tuple(p0 if c in keep else None for c in range(1, n + 1))
+        self._hold(after, max(cfg.delay_s, 0.5))
+        if trigger_t is None and abs(self._tick(after) - f_ref) <= cfg.eps_th_n:
+            self._hold(after, scenario.hold_after_s)
+            return self._result(
+                scenario,
+                f_ref,
+                "not-needed",
+                diagnosis,
+                after,
+                None,
+                "the tip force stayed within eps_th; punctured chambers below the severity "
+                "limit keep working at P0",
+            )
+        return self._recover(scenario, f_ref, diagnosis, keep, n)
+
+    def _mean_force_last(self, seconds: float) -> float:
+        return self.timeline.holds[-2].mean_force_n(seconds)
+
+    def _diagnose(self, condition: Condition) -> Diagnosis:
+        start = self.rig.clock_ns if hasattr(self.rig, "clock_ns") else 0
+        sweep_no = len(self.timeline.sweeps) + 1
+        folder = self.record_dir / f"sweep-{sweep_no}" if self.record_dir else None
+        result, _ = diagnose(
+            self.rig,
+            self.models,
+            condition=condition,
+            detector=self.config.detector,
+            severity_source=self.config.severity_source,
+            severity_limit=self.config.severity_limit,
+            record_to=folder,
+            seed=self.seed,
+        )
+        end = self.rig.clock_ns if hasattr(self.rig, "clock_ns") else result.end_ns
+        self.timeline.sweeps.append((self._t(start), self._t(end)))
+        self.timeline.ticks_t_s.append(self._t(start))  # a gap in the force line
+        self.timeline.ticks_force_n.append(float("nan"))
+        self.timeline.ticks_u_kpa.append(float("nan"))
+        return result
+
+    def _recover(
+        self, scenario: Scenario, f_ref: float, diagnosis: Diagnosis, keep: list[int], n: int
+    ) -> RecoveryResult:
+        cfg, p0 = self.config, self.p0
+        u_max = max(cfg.pressure_limit_kpa - cfg.limit_margin_kpa - p0, 0.0)
+        u_min = -p0
+
+        def targets(u: float) -> tuple[float | None, ...]:
+            return tuple(p0 + u if c in keep else None for c in range(1, n + 1))
+
+        if not keep:
+            tg = targets(0.0)
+            self._hold(tg, scenario.hold_after_s)
+            return self._result(
+                scenario,
+                f_ref,
+                "unreachable",
+                diagnosis,
+                tg,
+                None,
+                "every chamber is excluded: no chamber left to restore the force; all vented",
+            )
+        integral, u = 0.0, 0.0
+        start_t = self._t(getattr(self.rig, "clock_ns", self.timeline.holds[-1].end_ns))
+        within = saturated = 0.0
+        self._event(
+            f"recovery: chambers {keep} raised equally, limit {cfg.pressure_limit_kpa:g} kPa"
+        )
+        while True:
+            f = self._tick(targets(u), u)
+            t = self.timeline.ticks_t_s[-1]
+            e = f_ref - f
+            raw = cfg.kp_kpa_per_n * e + cfg.ki_kpa_per_n_s * (integral + e * cfg.period_s)
+            if u_min < raw < u_max or (raw >= u_max and e < 0) or (raw <= u_min and e > 0):
+                integral += e * cfg.period_s  # anti-windup: no integration into the clamp
+            u = float(np.clip(cfg.kp_kpa_per_n * e + cfg.ki_kpa_per_n_s * integral, u_min, u_max))
+            within = within + cfg.period_s if abs(e) <= cfg.tolerance_n else 0.0
+            saturated = saturated + cfg.period_s if (u >= u_max and e > cfg.tolerance_n) else 0.0
+            if within >= cfg.settle_s:
+                self._event(f"recovered: f = {f:.4f} N at P = {p0 + u:.1f} kPa")
+                self._hold(targets(u), scenario.hold_after_s)
+                return self._result(
+                    scenario,
+                    f_ref,
+                    "recovered",
+                    diagnosis,
+                    targets(u),
+                    t - cfg.settle_s,
+                    f"f_ref reached with chambers {keep} at {p0 + u:.1f} kPa",
+                )
+            if saturated >= cfg.saturation_s or t - start_t >= cfg.max_recovery_s:
+                self._event(
+                    f"unreachable: f = {f:.4f} N at the {cfg.pressure_limit_kpa:g} kPa limit"
+                )
+                tg = targets(u_max) if saturated else targets(u)
+                self._hold(tg, scenario.hold_after_s)
+                return self._result(
+                    scenario,
+                    f_ref,
+                    "unreachable",
+                    diagnosis,
+                    tg,
+                    None,
+                    f"f_ref = {f_ref:.4f} N cannot be reached within {cfg.pressure_limit_kpa:g} kPa "
+                    f"with chambers {keep}; holding them at the limit (the largest safe force, "
+                    f"{f:.4f} N)",
+                )
+
+    def _result(
+        self,
+        scenario: Scenario,
+        f_ref: float,
+        outcome: str,
+        diagnosis: Diagnosis | None,
+        final: tuple[float | None, ...],
+        settled: float | None,
+        message: str = "",
+    ) -> RecoveryResult:
+        holds = self.timeline.holds
+        after = [h for h in holds if diagnosis is None or h.start_ns >= diagnosis.end_ns]
+        peak = max((float(h.pressure.kpa.max()) for h in after), default=float("nan"))
+        return RecoveryResult(
+            scenario=scenario,
+            config=self.config,
+            f_ref_n=f_ref,
+            nominal_kpa=self.p0,
+            outcome=outcome,
+            diagnosis=diagnosis,
+            final_force_n=holds[-1].mean_force_n(1.0),
+            final_targets_kpa=final,
+            max_pressure_kpa=peak,
+            timeline=self.timeline,
+            settled_at_s=settled,
+            message=message or outcome,
+        )
+
+
+def _holes(punctures: dict[int, float]) -> str:
+    return ", ".join(f"chamber {c} {d:.2f} mm" for c, d in punctures.items())
+
+
+# -- what a run writes ----------------------------------------------------------------------
+
+
+def write_outputs(result: RecoveryResult, out: Path) -> dict[str, Path]:
+    """recovery.mcap (every hold's samples), recovery.png (Fig. 8-like), summary.json."""
+    import json
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "mcap": out / "recovery.mcap",
+        "plot": out / "recovery.png",
+        "summary": out / "summary.json",
+    }
+    _write_mcap(result, paths["mcap"])
+    plot(result, paths["plot"])
+    summary = result.to_dict() | {"files": {k: p.name for k, p in paths.items()}}
+    paths["summary"].write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return paths
+
+
+def _write_mcap(result: RecoveryResult, path: Path) -> None:
+    """The closed-loop timeline as JSON messages: one per hold on /recovery/hold (targets,
+    pressure and force samples as counts with their scales) and /recovery/events."""
+    import json
+
+    from punctures import __version__
+    from punctures.recorder.mcap_writer import (
+        McapWriter,
+        MessageBatch,
+        channel_counts,
+        encode_message,
+    )
+
+    w = McapWriter(path, library=f"punctures {__version__} recovery")
+    schema = json.dumps({"type": "object"}).encode()
+    ch_hold = w.add_channel(
+        "/recovery/hold", w.add_schema("recovery.Hold", "jsonschema", schema), "json", {}
+    )
+    ch_ev = w.add_channel(
+        "/recovery/events", w.add_schema("recovery.Event", "jsonschema", schema), "json", {}
+    )
+    w.add_metadata("punctures.recovery", {"summary_json": json.dumps(result.to_dict())})
+    batch = MessageBatch()
+    for i, h in enumerate(result.timeline.holds):
+        body = {
+            "start_ns": h.start_ns,
+            "end_ns": h.end_ns,
+            "targets_kpa": list(h.targets_kpa),
+            "pressure": {
+                "t_ns": h.pressure.t_ns.tolist(),
+                "counts": h.pressure.counts.tolist(),
+                "scale_kpa": h.pressure.scale_kpa,
+                "offset_counts": h.pressure.offset_counts,
+            },
+            "force": None
+            if h.force is None
+            else {
+                "t_ns": h.force.t_ns.tolist(),
+                "counts": h.force.counts.tolist(),
+                "scale_n": h.force.scale_n,
+                "offset_counts": h.force.offset_counts,
+            },
+            "valves": {
+                "t_ns": h.valves.t_ns.tolist(),
+                "chamber": h.valves.chamber.tolist(),
+                "valve": h.valves.valve.tolist(),
+                "open": h.valves.is_open.tolist(),
+            },
+        }
+        rec = encode_message(ch_hold, h.start_ns, i, json.dumps(body).encode())
+        batch.add(ch_hold, np.array([h.start_ns]), rec.reshape(1, -1))
+    t0 = result.timeline.holds[0].start_ns if result.timeline.holds else 0
+    for i, (t, text) in enumerate(result.timeline.events):
+        ns = t0 + round(t * 1e9)
+        rec = encode_message(ch_ev, ns, i, json.dumps({"t_s": t, "event": text}).encode())
+        batch.add(ch_ev, np.array([ns]), rec.reshape(1, -1))
+    records, times, _, channels = batch.build()
+    w.write_chunk(records, times, channel_counts(channels))
+    w.close()
+
+
+def plot(result: RecoveryResult, path: Path) -> None:
+    """Tip force with f_ref and eps_th, and chamber pressures, over time (paper Fig. 8)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tl, cfg = result.timeline, result.config
+    t0 = tl.holds[0].start_ns
+    fig, (ax_f, ax_p) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for h in tl.holds:
+        if h.force is not None:
+            ax_f.plot((h.force.t_ns - t0) * 1e-9, h.force.newton, color="tab:blue", lw=0.6)
+    ticks_t = np.asarray(tl.ticks_t_s, dtype=float)
+    ticks_f = np.asarray(tl.ticks_force_n, dtype=float)
+    for a, b in tl.sweeps:  # no controller ticks during a sweep: break the line there
+        ticks_f = np.where((ticks_t > a) & (ticks_t < b), np.nan, ticks_f)
+    gaps = np.flatnonzero(np.diff(ticks_t) > 0.5) + 1
+    ticks_t = np.insert(ticks_t, gaps, np.nan)
+    ticks_f = np.insert(ticks_f, gaps, np.nan)
+    ax_f.plot(ticks_t, ticks_f, color="navy", lw=1.0, label="tip force (0.1 s mean)")
+    ax_f.axhline(result.f_ref_n, color="k", ls="--", lw=1, label="f_ref")
+    ax_f.axhspan(
+        result.f_ref_n - cfg.eps_th_n, result.f_ref_n + cfg.eps_th_n, color="0.9", label="± eps_th"
+    )
+    colors = plt.get_cmap("tab10")
+    for c in range(7):
+        for j, h in enumerate(tl.holds):
+            ax_p.plot(
+                (h.pressure.t_ns - t0) * 1e-9,
+                h.pressure.kpa[:, c],
+                color=colors(c),
+                lw=0.7,
+                label=f"chamber {c + 1}" if j == 0 else None,
+            )
+    ax_p.axhline(cfg.pressure_limit_kpa, color="r", ls=":", lw=1, label="pressure limit")
+    for ax in (ax_f, ax_p):
+        for a, b in tl.sweeps:
+            ax.axvspan(a, b, color="gold", alpha=0.25)
+        for t, text in tl.events:
+            if text.startswith(("failure", "recovered", "unreachable")):
+                ax.axvline(t, color="0.4", lw=0.8, ls="-.")
+    ax_f.set_ylabel("tip force (N)")
+    ax_p.set_ylabel("gauge pressure (kPa)")
+    ax_p.set_xlabel("time (s); shaded: diagnosis sweep")
+    ax_f.set_title(f"recovery scenario '{result.scenario.name}': {result.outcome}")
+    ax_f.legend(loc="lower left", fontsize=7)
+    ax_p.legend(loc="upper left", fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

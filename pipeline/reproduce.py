@@ -1,0 +1,98 @@
+"""`punctures reproduce`: the paper's whole job on the simulated rig, end to end.
+
+1. record the four built-in plans (`paper-dataset1`, `-dataset2`, `-dataset3`,
+   `-severity`) on the simulated rig into `DIR/recordings/<plan>/`;
+2. build the four built-in recipes into the catalog `DIR/catalog.yaml` as version 1.0.0;
+3. train the detectors on Dataset 1's training split and the severity model on the
+   severity set's, into `DIR/models/`;
+4. evaluate on the test splits and write `DIR/report/` (report.md, metrics.json, figures).
+
+Rerunning into the same DIR reuses what is complete (recordings resume, identical
+dataset builds are recognised). `quick` scales every plan to a tenth (at least one
+episode per chamber and case) and lowers the recipes' required counts accordingly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from punctures.datasets.build import build_dataset
+from punctures.datasets.recipes import Requirements, load_recipe
+from punctures.pipeline import workflow
+from punctures.pipeline.model_store import save_models
+from punctures.pipeline.report import Evaluation, write_report
+from punctures.recorder.plans import Plan, load_plan
+from punctures.recorder.runner import record_campaign
+
+PLANS = ("paper-dataset1", "paper-dataset2", "paper-dataset3", "paper-severity")
+RECIPES = ("dataset1", "dataset2", "dataset3", "severity")
+VERSION = "1.0.0"
+QUICK_FRACTION = 0.1
+
+
+def scaled(plan: Plan, fraction: float) -> Plan:
+    """The plan with every block's repetitions scaled (at least one per chamber)."""
+    blocks = tuple(
+        dataclasses.replace(
+            b, repetitions={c: max(1, round(n * fraction)) for c, n in b.repetitions.items()}
+        )
+        for b in plan.blocks
+    )
+    return dataclasses.replace(plan, blocks=blocks)
+
+
+def reproduce(
+    out: Path,
+    *,
+    quick: bool = False,
+    seed: int = 0,
+    progress: Callable[[str], None] | None = workflow.stderr,
+) -> tuple[Evaluation, Path, dict[str, float]]:
+    """Run the four stages; returns the evaluation, the report path and stage times (s)."""
+    out.mkdir(parents=True, exist_ok=True)
+    times: dict[str, float] = {}
+    start = time.perf_counter()
+    folders = []
+    for name in PLANS:
+        plan = load_plan(name)
+        if quick:
+            plan = scaled(plan, QUICK_FRACTION)
+        folder = out / "recordings" / name
+        record_campaign(
+            plan,
+            folder,
+            seed=seed,
+            resume=(folder / "campaign.yaml").exists(),
+            progress=sys.stderr if progress else None,
+        )
+        folders.append(folder)
+    times["record"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    catalog = out / "catalog.yaml"
+    for recipe_name, folder in zip(RECIPES, folders, strict=True):
+        recipe = load_recipe(recipe_name)
+        if quick:
+            recipe = dataclasses.replace(recipe, require=Requirements(min_episodes=1))
+        result = build_dataset(recipe, [folder], VERSION, catalog)
+        if progress:
+            progress(f"dataset {result.entry.ref}: {result.entry.rows} episodes ({result.status})")
+    times["datasets"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    models = workflow.train(
+        f"dataset1@{VERSION}", f"severity@{VERSION}", catalog, progress=progress
+    )
+    save_models(models, out / "models")
+    times["train"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    refs = [f"{r}@{VERSION}" for r in RECIPES]
+    evaluation = workflow.evaluate(models, refs, catalog, progress=progress)
+    report = write_report(evaluation, out / "report")
+    times["evaluate"] = time.perf_counter() - start
+    return evaluation, report, times

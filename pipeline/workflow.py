@@ -1,0 +1,118 @@
+"""The pipeline's two jobs as functions: train models, evaluate them into a report.
+
+`punctures train`, `punctures evaluate` and `punctures reproduce` are thin layers over
+these, so the command line and the Python API do the same thing.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from punctures.errors import InvalidInput
+from punctures.pipeline.data import open_split
+from punctures.pipeline.episodes import EpisodeSet
+from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
+from punctures.pipeline.model_store import ModelSet
+from punctures.pipeline.report import Evaluation
+from punctures.pipeline.severity import SeverityModel
+from punctures.pipeline.training import TrainConfig, paper_features, train_detectors
+
+
+def _say(progress: Callable[[str], None] | None, text: str) -> None:
+    if progress:
+        progress(text)
+
+
+def stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def train(
+    detection_ref: str,
+    severity_ref: str | None = None,
+    catalog: Path | None = None,
+    config: TrainConfig | None = None,
+    progress: Callable[[str], None] | None = stderr,
+) -> ModelSet:
+    """Train detectors on `NAME@VERSION`'s training split (working episodes only) and,
+    with `severity_ref`, the severity model on that dataset's training split."""
+    config = config or TrainConfig()
+    train_set, entry = open_split(detection_ref, catalog, default_split="train")
+    _say(
+        progress,
+        f"training detectors on {train_set.name}: {len(train_set)} episodes, {int((~train_set.is_punctured).sum())} working",
+    )
+    detectors = train_detectors(train_set, config)
+    info = {
+        "ref": entry.ref,
+        "split": train_set.name,
+        "splits_sha256": {s.name: s.sha256 for s in entry.splits},
+        # what the rig must match for an online diagnosis to use these models
+        "imu_rate_hz": float(train_set.imu_rate_hz),
+    }
+    severity = None
+    if severity_ref:
+        sev_set, sev_entry = open_split(severity_ref, catalog, default_split="train")
+        _say(progress, f"training the severity model on {sev_set.name}: {len(sev_set)} episodes")
+        severity = SeverityModel(n_features=config.n_features).fit(
+            paper_features(sev_set, config), sev_set
+        )
+        info["severity"] = {
+            "ref": sev_entry.ref,
+            "split": sev_set.name,
+            "splits_sha256": {s.name: s.sha256 for s in sev_entry.splits},
+        }
+    return ModelSet(config, detectors, severity, info)
+
+
+def _is_severity_set(episodes: EpisodeSet) -> bool:
+    return episodes.pressure_kpa is not None and len(set(episodes.diameter_mm.tolist())) > 2
+
+
+def evaluate(
+    models: ModelSet,
+    refs: list[str],
+    catalog: Path | None = None,
+    simulated: bool | None = None,
+    progress: Callable[[str], None] | None = stderr,
+) -> Evaluation:
+    """Evaluate on each `NAME@VERSION[:split]` (test split by default): detection sets
+    by every detector, the severity set (pressure, several diameters) by the severity model."""
+    if not refs:
+        raise InvalidInput("--on", "give at least one dataset version, e.g. --on dataset1@1.0.0")
+    detection: dict[str, EpisodeSet] = {}
+    thresh: dict[str, float] = {}
+    severity = None
+    names: dict[str, str] = {}
+    simulated_data = False
+    for ref in refs:
+        episodes, entry = open_split(ref, catalog)
+        names[entry.name] = episodes.name
+        kinds = episodes.extra.get("rig_kind")  # unknown provenance counts as simulated
+        simulated_data |= kinds is None or bool(np.any(kinds == "sim"))
+        if _is_severity_set(episodes):
+            if models.severity is None:
+                raise InvalidInput(
+                    ref,
+                    "is a severity set but the models have no severity model; train with --severity",
+                )
+            _say(progress, f"severity model on {episodes.name}: {len(episodes)} episodes")
+            severity = evaluate_severity(models.severity, episodes, models.config, episodes.name)
+        else:
+            detection[entry.name] = episodes
+            value = (
+                entry.recipe.get("parameters", {}).get("paper_thresh")
+                if isinstance(entry.recipe, dict)
+                else None
+            )
+            if value is not None:
+                thresh[entry.name] = float(value)
+    _say(progress, f"detectors on {', '.join(detection) or 'nothing'}")
+    results = evaluate_detectors(models.detectors, detection, models.config, thresh)
+    return Evaluation(
+        models, results, severity, names, simulated_data if simulated is None else simulated
+    )

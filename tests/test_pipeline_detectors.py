@@ -1,0 +1,154 @@
+"""Detectors: equal to scikit-learn used directly, deterministic, never fitted on punctures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from sklearn.ensemble import IsolationForest
+from sklearn.svm import OneClassSVM
+
+from punctures.pipeline import training
+from punctures.pipeline.detectors import (
+    AutoencoderDetector,
+    IsolationForestDetector,
+    OneClassSVMDetector,
+)
+from punctures.pipeline.episodes import from_streams
+from punctures.pipeline.severity import SeverityModel, alpha_from_t0, t0_seconds
+from punctures.pipeline.training import TrainConfig, paper_features, train_detectors
+from punctures.recorder.conditions import Condition
+from punctures.recorder.protocols import LOCALISATION, SEVERITY
+from punctures.recorder.rig import EpisodeRequest
+from punctures.recorder.sim import SimulatedRig
+
+
+@pytest.fixture(scope="module")
+def data():
+    rng = np.random.default_rng(0)
+    normal = rng.normal(size=(120, 6))
+    odd = rng.normal(loc=3.0, size=(20, 6))
+    return normal, odd
+
+
+def _standardised(train, x):
+    scale = train.std(axis=0)
+    return (x - train.mean(axis=0)) / np.where(scale > 0, scale, 1)
+
+
+def test_ocsvm_scores_equal_scikit_learn(data):
+    normal, odd = data
+    ours = OneClassSVMDetector(nu=0.05).fit(normal)
+    ref = OneClassSVM(nu=0.05, gamma="scale").fit(_standardised(normal, normal))
+    x = np.vstack([normal, odd])
+    np.testing.assert_allclose(
+        ours.decision_function(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
+    )
+    # its own boundary is scikit-learn's predict
+    np.testing.assert_array_equal(
+        ours.decision_function(x) >= ours.boundary_, ref.predict(_standardised(normal, x)) == -1
+    )
+
+
+def test_isolation_forest_scores_equal_scikit_learn(data):
+    normal, odd = data
+    ours = IsolationForestDetector(n_estimators=100, random_state=3).fit(normal)
+    ref = IsolationForest(n_estimators=100, random_state=3).fit(_standardised(normal, normal))
+    x = np.vstack([normal, odd])
+    np.testing.assert_allclose(
+        ours.decision_function(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
+    )
+    assert len(ours.estimator_.estimators_) == 100  # the paper's 100 learners
+
+
+def test_autoencoder_trains_to_the_same_weights_twice(data):
+    normal, odd = data
+    a = AutoencoderDetector(epochs=200, seed=7).fit(normal)
+    b = AutoencoderDetector(epochs=200, seed=7).fit(normal)
+    c = AutoencoderDetector(epochs=200, seed=8).fit(normal)
+    for (ka, va), (_, vb) in zip(
+        a.net_.state_dict().items(), b.net_.state_dict().items(), strict=True
+    ):
+        assert torch.equal(va, vb), ka
+    assert not all(
+        torch.equal(x, y)
+        for x, y in zip(a.net_.state_dict().values(), c.net_.state_dict().values(), strict=True)
+    )
+    # the score is the torch net's squared reconstruction error in standardised space
+    z = torch.from_numpy((odd - a.mean_) / a.scale_)
+    with torch.no_grad():
+        want = torch.sum((a.net_(z) - z) ** 2, dim=1).numpy()
+    np.testing.assert_allclose(a.decision_function(odd), want, rtol=1e-10)
+    # the reconstruction error separates the odd points
+    assert a.decision_function(odd).mean() > 5 * a.decision_function(normal).mean()
+
+
+def test_fit_refuses_punctured_episodes(data):
+    normal, _ = data
+    flags = np.zeros(len(normal), bool)
+    flags[3] = True
+    for det in (OneClassSVMDetector(), IsolationForestDetector(), AutoencoderDetector(epochs=5)):
+        with pytest.raises(ValueError, match="punctured"):
+            det.fit(normal, flags)
+
+
+def test_training_never_shows_a_detector_a_punctured_episode(monkeypatch):
+    requests = [
+        EpisodeRequest(LOCALISATION, c, Condition()) for c in (1, 2, 3, 4, 5) for _ in range(3)
+    ]
+    requests += [
+        EpisodeRequest(LOCALISATION, c, Condition({c: 1.06}))
+        for c in (1, 2, 3, 4, 5)
+        for _ in range(2)
+    ]
+    episodes = from_streams(list(SimulatedRig(seed=2).run_many(requests)))
+    punctured_features = paper_features(episodes.subset(episodes.is_punctured), TrainConfig())
+    seen: list[np.ndarray] = []
+    real = training.make_detector
+
+    def spy(name, seed):
+        det = real(name, seed)
+        original = det.fit
+
+        def fit(X, punctured=None):
+            seen.append(np.asarray(X))
+            return original(X, punctured)
+
+        det.fit = fit
+        return det
+
+    monkeypatch.setattr(training, "make_detector", spy)
+    config = TrainConfig(detectors=("ocsvm", "iforest", "response-ratio"), folds=3)
+    trained = train_detectors(episodes, config)
+    assert seen and len(trained) == 5  # 2 detectors x 2 selections + response-ratio
+    for X in seen:
+        assert len(X) <= 15  # at most the working episodes
+    for t in trained:
+        if t.selection is None:
+            continue
+        fitted = [X for X in seen if X.shape[1] == len(t.selection.indices)]
+        rows = punctured_features[:, list(t.selection.indices)]
+        for X in fitted:  # no fitting row equals a punctured episode's features
+            assert not any(np.any(np.all(np.isclose(X, r), axis=1)) for r in rows)
+
+
+def test_severity_labels_and_perceptron():
+    diameters = (0.0, 0.51, 1.06, 2.0)
+    requests = [
+        EpisodeRequest(SEVERITY, 3, Condition({3: d}) if d else Condition())
+        for d in diameters
+        for _ in range(6)
+    ]
+    eps = from_streams(list(SimulatedRig(seed=3).run_many(requests)))
+    t0 = t0_seconds(eps)
+    by_d = {d: np.median(t0[eps.diameter_mm == d]) for d in diameters}
+    # larger holes empty faster; an intact chamber's t0 is capped at the first deflation
+    assert by_d[0.0] > by_d[0.51] > by_d[1.06] > by_d[2.0]
+    cap = eps.valves[0].exhaust_open[0] - eps.valves[0].inlet_open[0]
+    assert by_d[0.0] == pytest.approx(cap)
+    alpha = alpha_from_t0(t0, by_d[2.0], by_d[0.0])
+    assert np.all((alpha >= 0) & (alpha <= 1))
+    model = SeverityModel(n_features=10).fit(paper_features(eps, TrainConfig()), eps)
+    pred = model.predict(paper_features(eps, TrainConfig()))
+    assert np.all((pred >= 0) & (pred <= 1))
+    assert np.mean((pred - model.labels(eps)) ** 2) < 0.01

@@ -1,0 +1,218 @@
+"""`punctures reproduce --quick`, `train`, `evaluate` and the models on disk, end to end."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from punctures.pipeline.model_store import load_models
+from punctures.pipeline.report import EPISODE_SCORES
+
+PUNCTURES = [sys.executable, "-m", "punctures.cli.main"]
+PAPER_ROWS = (
+    "autoencoder, Dataset 1, thresh 0.4",
+    "autoencoder, mean reconstruction error, Dataset 1 test",
+    "autoencoder, Dataset 2, thresh 0.4",
+    "autoencoder, Dataset 3",
+    "one-class SVM, Dataset 1",
+    "isolation forest (100 learners), Dataset 1",
+    "severity perceptron (tanh)",
+    "recovery",
+)
+
+
+def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*PUNCTURES, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("reproduce")
+    result = run("reproduce", "--out", str(out), "--quick", cwd=out)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out
+
+
+def test_quick_report_has_every_row_of_the_paper_table(quick):
+    report = (quick / "report" / "report.md").read_text()
+    assert "results of the simulator, not of a real actuator" in report
+    table = [line for line in report.splitlines() if line.startswith("| ")]
+    for row in PAPER_ROWS:
+        assert any(line.startswith(f"| {row} |") for line in table), row
+    metrics = json.loads((quick / "report" / "metrics.json").read_text())
+    assert [r["result"] for r in metrics["side_by_side"]] == list(PAPER_ROWS)
+    assert all(r["paper_rule"] != "not evaluated" for r in metrics["side_by_side"][:7])
+    for fig in metrics["figures"]:
+        assert (quick / "report" / fig).stat().st_size > 1000
+    names = {Path(f).name for f in metrics["figures"]}
+    for needed in (
+        "roc_curves.png",
+        "reconstruction_errors_dataset1.png",
+        "alpha_vs_diameter.png",
+        "severity_pca.png",
+        "severity_predicted_vs_true.png",
+        "accuracy_per_chamber_dataset1.png",
+        "confusion_autoencoder_paper_rule.png",
+    ):
+        assert needed in names
+
+
+def test_episode_scores_cover_every_test_episode(quick):
+    scores = pq.read_table(quick / "report" / EPISODE_SCORES)
+    metrics = json.loads((quick / "report" / "metrics.json").read_text())
+    d1 = next(s for s in metrics["detection"] if s["dataset"] == "dataset1")["episodes"]
+    ae = scores.filter(
+        pa.compute.and_(
+            pa.compute.equal(scores["detector"], "autoencoder/ttest"),
+            pa.compute.equal(scores["dataset"], "dataset1"),
+        )
+    )
+    assert ae.num_rows == 2 * d1  # both rules, every test episode
+    row = ae.to_pylist()[0]
+    assert row["predicted_punctured"] == (row["score"] >= row["threshold"])
+    severity = json.loads(scores.schema.metadata[b"punctures.severity"])
+    assert len(severity["alpha"]) == len(severity["predicted"]) > 0
+
+
+def test_saved_models_load_without_pickle_and_score_the_same(quick, tmp_path):
+    models = load_models(quick / "models")
+    card = json.loads((quick / "models" / "autoencoder__ttest.json").read_text())
+    assert card["dataset"]["ref"] == "dataset1@1.0.0" and len(card["features"]) == 20
+    assert card["thresholds"]["deployable"] > 0 and card["code_version"]
+    # train again from the CLI into another folder: same models, same scores
+    out = tmp_path / "models"
+    result = run(
+        "train",
+        "dataset1@1.0.0",
+        "--severity",
+        "severity@1.0.0",
+        "--out",
+        str(out),
+        "--catalog",
+        str(quick / "catalog.yaml"),
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    again = load_models(out)
+    x = np.random.default_rng(0).normal(size=(5, 20))
+    for a, b in zip(models.detectors, again.detectors, strict=True):
+        if a.feature_set == "paper60":
+            np.testing.assert_allclose(
+                a.detector.decision_function(x), b.detector.decision_function(x), rtol=1e-9
+            )
+        assert a.threshold == pytest.approx(b.threshold)
+
+
+def test_evaluate_cli_writes_a_report(quick, tmp_path):
+    result = run(
+        "evaluate",
+        str(quick / "models"),
+        "--on",
+        "dataset3@1.0.0",
+        "--report",
+        str(tmp_path / "r"),
+        "--catalog",
+        str(quick / "catalog.yaml"),
+        "--json",
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = json.loads(result.stdout)
+    d3 = next(r for r in rows if r["result"] == "autoencoder, Dataset 3")
+    assert "at thresh 1.6" in d3["paper_rule"]
+    assert (tmp_path / "r" / "report.md").exists()
+
+
+def _one_error_line(result: subprocess.CompletedProcess[str], needle: str) -> None:
+    assert result.returncode == 2, result.stderr
+    assert needle in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_bad_input(quick, tmp_path):
+    cat = str(quick / "catalog.yaml")
+    _one_error_line(
+        run(
+            "train", "dataset9@1.0.0", "--out", str(tmp_path / "m"), "--catalog", cat, cwd=tmp_path
+        ),
+        "dataset9",
+    )
+    _one_error_line(
+        run(
+            "evaluate",
+            str(quick / "models"),
+            "--on",
+            "dataset1@9.9.9",
+            "--report",
+            str(tmp_path / "r"),
+            "--catalog",
+            cat,
+            cwd=tmp_path,
+        ),
+        "9.9.9",
+    )
+    # a model folder from another feature set
+    other = tmp_path / "other"
+    other.mkdir()
+    for f in (quick / "models").iterdir():
+        (other / f.name).write_bytes(f.read_bytes())
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["feature_names"] = [*manifest["feature_names"][:-1], "gz_entropy"]
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    _one_error_line(
+        run(
+            "evaluate",
+            str(other),
+            "--on",
+            "dataset1@1.0.0",
+            "--report",
+            str(tmp_path / "r"),
+            "--catalog",
+            cat,
+            cwd=tmp_path,
+        ),
+        "another feature set",
+    )
+    # a model file that is a pickle is never loaded
+    pickled = tmp_path / "pickled"
+    pickled.mkdir()
+    for f in (quick / "models").iterdir():
+        (pickled / f.name).write_bytes(f.read_bytes())
+    (pickled / "ocsvm__ttest.skops").write_bytes(pickle.dumps({"not": "a model"}))
+    _one_error_line(
+        run(
+            "evaluate",
+            str(pickled),
+            "--on",
+            "dataset1@1.0.0",
+            "--report",
+            str(tmp_path / "r"),
+            "--catalog",
+            cat,
+            cwd=tmp_path,
+        ),
+        "pickles are never loaded",
+    )
+
+
+def test_split_without_the_needed_columns(quick, tmp_path):
+    from punctures.errors import InvalidInput
+    from punctures.pipeline.episodes import read_split
+
+    catalog = yaml.safe_load((quick / "catalog.yaml").read_text())
+    entry = next(d for d in catalog["datasets"] if d["name"] == "dataset2")
+    split = quick / entry["splits"][0]["path"]
+    table = pq.read_table(split).drop_columns(["gyro_y", "valve_t_s"])
+    bad = tmp_path / "bad.parquet"
+    pq.write_table(table, bad)
+    with pytest.raises(InvalidInput, match="gyro_y, valve_t_s"):
+        read_split(bad)

@@ -1,0 +1,335 @@
+"""`punctures view`: the saved .rrd verifies, and holds the source's values and times.
+
+Headless: only `--save` is exercised (no display, no network). The source side of each
+comparison is read independently of the viewer (the recorder's session reader, pyarrow
+on the split, the report's own Parquet), so a mistake in the viewer's readers shows.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))  # the shared helpers, when run alone
+from recorder_helpers import SMALL_PLAN, rerun_binary, run_cli
+
+from punctures.cli.main import main
+from punctures.recorder import mcap_format as fmt
+from punctures.recorder import messages as msg
+from punctures.recorder.session_reader import decode_channel, read_session
+from punctures.viewer import paths as vp
+from punctures.viewer.readback import read_rrd
+
+RECIPE = "name: small\nselect: {chambers: [2, 3]}\nsplits: {ratios: {test: 1.0}}\nrequire: {min_episodes: 1}\n"
+
+
+def _cli(args: list[str]) -> int:
+    try:
+        main(args)
+    except SystemExit as err:
+        return int(err.code or 0)
+    return 0
+
+
+@pytest.fixture(autouse=True)
+def _no_telemetry(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("RERUN_ANALYTICS", "off")
+    monkeypatch.setenv("TELEMETRY_ENABLED", "false")
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A small campaign (severity protocol: pressure; contact block: tip force), a
+    dataset built from it, and a report folder scoring its test split."""
+    root = tmp_path_factory.mktemp("viewer")
+    plan = root / "plan.yaml"
+    plan.write_text(SMALL_PLAN, encoding="utf-8")
+    camp = root / "camp"
+    assert _cli(["record", str(plan), "--out", str(camp)]) == 0
+    out = root / "rep"
+    recipe = root / "recipe.yaml"
+    recipe.write_text(RECIPE, encoding="utf-8")
+    catalog = out / "catalog.yaml"
+    assert (
+        _cli(
+            [
+                "datasets",
+                "build",
+                str(recipe),
+                "--from",
+                str(camp),
+                "--version",
+                "1.0.0",
+                "--catalog",
+                str(catalog),
+            ]
+        )
+        == 0
+    )
+    split = out / "small" / "1.0.0" / "test.parquet"
+    t = pq.read_table(
+        split, columns=["episode_id", "chamber", "is_punctured", "diameter_mm"]
+    ).to_pydict()
+    report = out / "report"
+    report.mkdir()
+    n = len(t["episode_id"])
+    rows: dict[str, list] = {
+        k: []
+        for k in (
+            "dataset",
+            "episode_id",
+            "chamber",
+            "detector",
+            "rule",
+            "score",
+            "threshold",
+            "predicted_punctured",
+            "is_punctured",
+        )
+    }
+    rng = np.random.default_rng(1)
+    scores = {d: rng.uniform(0, 4, n) for d in ("autoencoder/ttest", "ocsvm/ttest")}
+    for det, rule, thr in (
+        ("autoencoder/ttest", "paper", 2.0),
+        ("autoencoder/ttest", "deployable", 3.0),
+        ("ocsvm/ttest", "paper", 0.5),
+    ):
+        score = scores[det]  # a detector's score does not depend on the threshold rule
+        rows["dataset"] += ["small"] * n
+        rows["episode_id"] += t["episode_id"]
+        rows["chamber"] += t["chamber"]
+        rows["detector"] += [det] * n
+        rows["rule"] += [rule] * n
+        rows["score"] += score.tolist()
+        rows["threshold"] += [thr] * n
+        rows["predicted_punctured"] += (score >= thr).tolist()
+        rows["is_punctured"] += t["is_punctured"]
+    sev = {
+        "dataset": "small@1.0.0:test",
+        "episode_id": t["episode_id"],
+        "diameter_mm": t["diameter_mm"],
+        "alpha": [0.5 if p else 0.0 for p in t["is_punctured"]],
+        "predicted": rng.uniform(0, 1, n).tolist(),
+    }
+    table = pa.table(rows).replace_schema_metadata(
+        {"punctures.kind": "episode-scores", "punctures.severity": json.dumps(sev)}
+    )
+    pq.write_table(table, report / "episode_scores.parquet")
+    (report / "metrics.json").write_text(
+        json.dumps({"datasets": {"small": "small@1.0.0:test"}}), encoding="utf-8"
+    )
+    return {"root": root, "camp": camp, "catalog": catalog, "split": split, "report": report}
+
+
+def _verify(path: Path) -> None:
+    env = {**os.environ, "RERUN_ANALYTICS": "off", "TELEMETRY_ENABLED": "false"}
+    res = subprocess.run(
+        [rerun_binary(), "rrd", "verify", str(path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr + res.stdout
+
+
+def test_recording_view_holds_the_mcap_samples_and_times(
+    world: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rrd = tmp_path / "camp.rrd"
+    code, out, err = run_cli(["view", str(world["camp"]), "--save", str(rrd)], capsys)
+    assert code == 0, err
+    assert f"rerun {rrd}" in out and "0.41" in out
+    _verify(rrd)
+    data = read_rrd(rrd)
+    session_path = sorted(world["camp"].glob("session-*.mcap"))[0]
+    s = read_session(session_path)
+    imu_t = s.channel(fmt.TOPIC_IMU).log_time
+    imu = decode_channel(s.channel(fmt.TOPIC_IMU), msg.IMU)
+    v_t = s.channel(fmt.TOPIC_VALVES).log_time
+    v = decode_channel(s.channel(fmt.TOPIC_VALVES), msg.VALVE)
+    assert len(s.episodes) == 9
+    saw_pressure = saw_force = False
+    for er in s.episodes:
+        lab = er.labels
+        key = f"{lab['campaign']}/{session_path.stem}/{er.episode_id}"
+        m = (imu_t >= lab["start_ns"]) & (imu_t <= lab["end_ns"])
+        for i, axis in enumerate("xyz"):
+            ent = data[vp.accel(key, axis)]
+            np.testing.assert_array_equal(ent.time(vp.RIG_TIME), imu_t[m])
+            np.testing.assert_array_equal(ent.time(vp.EPISODE_TIME), imu_t[m] - lab["start_ns"])
+            np.testing.assert_array_equal(
+                ent.scalars(), imu[f"accel_{axis}"][m] * imu["accel_scale"][m]
+            )
+            ent = data[vp.gyro(key, axis)]
+            np.testing.assert_array_equal(
+                ent.scalars(), imu[f"gyro_{axis}"][m] * imu["gyro_scale"][m]
+            )
+            assert i == "xyz".index(axis)
+        mv = (v_t >= lab["start_ns"]) & (v_t <= lab["end_ns"])
+        assert mv.sum() > 0
+        for enum, kind in ((1, "inlet"), (2, "exhaust")):
+            sel = mv & (v["valve"] == enum)
+            for chamber in np.unique(v["chamber"][sel]):
+                ent = data[vp.valve(key, int(chamber), kind)]
+                mm = sel & (v["chamber"] == chamber)
+                np.testing.assert_array_equal(ent.time(vp.RIG_TIME), v_t[mm])
+                np.testing.assert_array_equal(ent.scalars(), v["open"][mm].astype(float))
+        text = data[vp.labels(key)].texts("TextDocument:text")[0]
+        for want in (
+            key,
+            f"| chamber under test | {lab['chamber']} |",
+            f"| state | {lab['state']} |",
+            f"| puncture diameter (mm) | {lab['puncture_diameter_mm']:g} |",
+            f"| block_name | {lab['block_name']} |",
+        ):
+            assert want in text
+        saw_pressure |= vp.pressure(key, 1) in data
+        saw_force |= vp.tip_force(key) in data
+    assert saw_pressure and saw_force  # severity protocol records pressure; contact gives force
+
+
+def test_dataset_view_filters_and_holds_the_split_values(
+    world: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rrd = tmp_path / "ds.rrd"
+    code, _, err = run_cli(
+        [
+            "view",
+            "small@1.0.0:test",
+            "--catalog",
+            str(world["catalog"]),
+            "--chamber",
+            "2",
+            "--punctured",
+            "--save",
+            str(rrd),
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    _verify(rrd)
+    data = read_rrd(rrd)
+    t = pq.read_table(world["split"]).to_pydict()
+    wanted = [
+        i for i in range(len(t["episode_id"])) if t["chamber"][i] == 2 and t["is_punctured"][i]
+    ]
+    assert wanted
+    shown = {k.rsplit("/labels", 1)[0] for k in data if k.endswith("/labels")}
+    assert shown == {vp.episode_root(t["episode_id"][i]) for i in wanted}
+    for i in wanted:
+        key = t["episode_id"][i]
+        ent = data[vp.gyro(key, "z")]
+        np.testing.assert_array_equal(
+            ent.time(vp.EPISODE_TIME), np.rint(np.asarray(t["t_s"][i]) * 1e9).astype(np.int64)
+        )
+        np.testing.assert_array_equal(
+            ent.scalars(), np.asarray(t["gyro_z"][i], dtype=np.float32).astype(np.float64)
+        )
+        ent = data[vp.valve(key, 2, "exhaust")]
+        m = (np.asarray(t["valve_chamber"][i]) == 2) & (np.asarray(t["valve_kind"][i]) == "exhaust")
+        np.testing.assert_array_equal(
+            ent.scalars(), np.asarray(t["valve_open"][i])[m].astype(float)
+        )
+
+
+def test_report_view_has_score_and_threshold_of_every_test_episode(
+    world: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rrd = tmp_path / "rep.rrd"
+    code, _, err = run_cli(["view", str(world["report"].parent), "--save", str(rrd)], capsys)
+    assert code == 0, err
+    _verify(rrd)
+    data = read_rrd(rrd)
+    scores = pq.read_table(world["report"] / "episode_scores.parquet").to_pandas()
+    order = {e: k for k, e in enumerate(dict.fromkeys(scores["episode_id"]))}
+    for (det, rule), rows in scores.groupby(["detector", "rule"]):
+        pos = rows["episode_id"].map(order).to_numpy()
+        thr = data[vp.threshold("small", det, rule)]
+        np.testing.assert_array_equal(np.sort(thr.time(vp.TEST_EPISODE)), np.sort(pos))
+        np.testing.assert_allclose(thr.scalars(), rows["threshold"].to_numpy())
+        got: dict[int, float] = {}
+        for label in ("working", "punctured"):
+            path = vp.score("small", det, label)
+            if path in data:
+                got |= dict(
+                    zip(
+                        data[path].time(vp.TEST_EPISODE).tolist(),
+                        data[path].scalars().tolist(),
+                        strict=True,
+                    )
+                )
+        assert got == dict(zip(pos.tolist(), rows["score"].tolist(), strict=True))
+        wrong = rows["predicted_punctured"] != rows["is_punctured"]
+        mis = data.get(vp.misclassified("small", det, rule))
+        n_mis = len(mis.time(vp.TEST_EPISODE)) if mis is not None else 0
+        assert n_mis == int(wrong.sum())
+    assert len(data[vp.severity("small", "alpha")].scalars()) == len(order)
+    assert any(k.endswith("/labels") for k in data)  # the test episodes' signals came along
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["/no/such/thing"], "no such file or folder"),
+        (["{txt}"], "no known kind"),
+        (["{empty}"], "no recording or report"),
+        (["{camp}", "--chamber", "7"], "no episode of"),
+        (["{camp}", "--diameter", "0.51"], "no episode of"),
+        (["small@9.9.9:test", "--catalog", "{catalog}"], "no such dataset version"),
+        (["small@1.0.0:test", "--catalog", "{catalog}", "--chamber", "1"], "no episode of"),
+        (["small@1.0.0:valid", "--catalog", "{catalog}"], "has no split"),
+        (["nonsense@", "--catalog", "{catalog}"], "NAME@VERSION"),
+        (["{camp}", "--chamber", "9"], "chambers are 1 to 7"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(
+    world: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    args: list[str],
+    needle: str,
+) -> None:
+    (tmp_path / "notes.txt").write_text("hello")
+    (tmp_path / "empty").mkdir()
+    subst = {
+        "txt": tmp_path / "notes.txt",
+        "empty": tmp_path / "empty",
+        "camp": world["camp"],
+        "catalog": world["catalog"],
+    }
+    argv = [a.format(**subst) for a in args]
+    rrd = tmp_path / "x.rrd"
+    code, out, err = run_cli(["view", *argv, "--save", str(rrd)], capsys)
+    assert code == 2, (out, err)
+    assert err.startswith("error: ") and needle in err and err.count("\n") == 1, err
+    assert not rrd.exists()
+
+
+def test_modes_are_exclusive_and_spawn_needs_a_display(
+    world: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    code, _, err = run_cli(["view", str(world["camp"])], capsys)
+    assert code == 2 and "exactly one of" in err
+    code, _, err = run_cli(
+        ["view", str(world["camp"]), "--spawn", "--save", str(tmp_path / "a.rrd")], capsys
+    )
+    assert code == 2 and "exactly one of" in err
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    code, _, err = run_cli(["view", str(world["camp"]), "--spawn"], capsys)
+    assert code == 2 and "--save FILE.rrd" in err
+    code, _, err = run_cli(["view", str(world["camp"]), "--save", str(tmp_path / "a.txt")], capsys)
+    assert code == 2 and ".rrd" in err

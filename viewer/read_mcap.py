@@ -1,0 +1,154 @@
+"""Episodes out of MCAP session files, with the recorder's own reader.
+
+Only complete episodes are shown (closed by their END boundary, every announced message
+present): a fragment cut by a crash is either superseded by a later session's copy or
+is not an episode at all (docs/recording-format.md). Values are converted to SI with the
+scales each message carries, exactly as the datasets stage does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from punctures.errors import InvalidInput
+from punctures.recorder import mcap_format as fmt
+from punctures.recorder import messages as msg
+from punctures.recorder.session_reader import SessionRead, decode_channel, read_session
+from punctures.viewer.model import Episode
+
+VALVE_KIND_OF_ENUM = {
+    msg.VALVE_ENUM["VALVE_INLET"]: "inlet",
+    msg.VALVE_ENUM["VALVE_EXHAUST"]: "exhaust",
+}
+
+
+def session_files(folder: Path) -> list[Path]:
+    """A campaign folder's session files in recording order, or those of every campaign
+    folder inside it (the `recordings/` folder of `punctures reproduce`)."""
+    files = sorted(folder.glob("session-*.mcap")) or sorted(folder.glob("*.mcap"))
+    return files or sorted(folder.glob("*/session-*.mcap"))
+
+
+def read_recordings(paths: list[Path]) -> tuple[list[Episode], list[str]]:
+    """Complete episodes of the files, a later copy of an episode replacing an earlier one."""
+    by_key: dict[tuple[str, int], Episode] = {}
+    notes: list[str] = []
+    for path in paths:
+        try:
+            session = read_session(path)
+        except InvalidInput:
+            raise
+        except Exception as err:  # the MCAP reader raises several kinds on a non-MCAP file
+            raise InvalidInput(str(path), f"not a readable MCAP recording ({err})") from None
+        episodes, skipped = _episodes(session)
+        if skipped:
+            notes.append(f"{path.name}: {skipped} incomplete episode(s) not shown")
+        for ep in episodes:
+            by_key[(ep.labels.get("campaign", ""), int(ep.labels["episode_id"]))] = ep
+    return [by_key[k] for k in sorted(by_key, key=lambda k: (k[0], k[1]))], notes
+
+
+def _window(t: np.ndarray, start: int, end: int) -> slice:
+    return slice(int(np.searchsorted(t, start, "left")), int(np.searchsorted(t, end, "right")))
+
+
+def _sorted(session: SessionRead, topic: str) -> tuple[np.ndarray, object] | None:
+    ch = session.channel(topic)
+    if ch is None or not len(ch):
+        return None
+    return np.asarray(ch.log_time, dtype=np.int64), ch
+
+
+def _channel_meta(session: SessionRead, topic: str) -> dict[str, str]:
+    for ch in session.scan.channels.values():
+        if ch.topic == topic:
+            return dict(ch.metadata)
+    return {}
+
+
+def _episodes(session: SessionRead) -> tuple[list[Episode], int]:
+    imu_ch = _sorted(session, fmt.TOPIC_IMU)
+    if imu_ch is None:
+        return [], sum(1 for e in session.episodes)
+    t_imu, ch = imu_ch
+    imu = decode_channel(ch, msg.IMU)
+    order = np.argsort(t_imu, kind="stable")
+    t_imu, imu = t_imu[order], imu[order]
+    accel = np.column_stack([imu[f"accel_{a}"] * imu["accel_scale"] for a in "xyz"])
+    gyro = np.column_stack([imu[f"gyro_{a}"] * imu["gyro_scale"] for a in "xyz"])
+
+    valves = _sorted(session, fmt.TOPIC_VALVES)
+    if valves is not None:
+        t_v, vch = valves
+        v = decode_channel(vch, msg.VALVE)
+        o = np.argsort(t_v, kind="stable")
+        t_v, v = t_v[o], v[o]
+    pressure = _sorted(session, fmt.TOPIC_PRESSURE)
+    if pressure is not None:
+        t_p, pch = pressure
+        n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", "7"))
+        p = decode_channel(pch, msg.pressure_layout(n_ch))
+        o = np.argsort(t_p, kind="stable")
+        t_p, p = t_p[o], p[o]
+        kpa = (p["counts"].astype(np.float64) - p["offset_counts"][:, None]) * p["scale_kpa"][
+            :, None
+        ]
+    force = _sorted(session, fmt.TOPIC_FORCE)
+    if force is not None:
+        t_f, fch = force
+        f = decode_channel(fch, msg.FORCE)
+        o = np.argsort(t_f, kind="stable")
+        t_f, f = t_f[o], f[o]
+        newton = (f["counts"].astype(np.float64) - f["offset_counts"]) * f["scale_n"]
+
+    out: list[Episode] = []
+    skipped = 0
+    stem = session.path.stem
+    for er in session.episodes:
+        if not er.complete:
+            skipped += 1
+            continue
+        lab = er.labels
+        start, end = int(lab["start_ns"]), int(lab["end_ns"])
+        w = _window(t_imu, start, end)
+        ep = Episode(
+            key=f"{lab['campaign']}/{stem}/{er.episode_id}",
+            chamber=int(lab["chamber"]),
+            label=str(lab["state"]),
+            diameter_mm=float(lab["puncture_diameter_mm"]),
+            contact=bool(lab["contact"]),
+            protocol=str(lab["protocol"]),
+            start_ns=start,
+            imu_t_ns=t_imu[w],
+            accel=accel[w],
+            gyro=gyro[w],
+            valve_t_ns=np.zeros(0, np.int64),
+            valve_chamber=np.zeros(0, int),
+            valve_kind=np.zeros(0, object),
+            valve_open=np.zeros(0, bool),
+            labels={
+                **lab,
+                "session": session.path.name,
+                "rig_kind": session.session.get("rig_kind", ""),
+            },
+        )
+        if valves is not None:
+            wv = _window(t_v, start, end)
+            ep.valve_t_ns = t_v[wv]
+            ep.valve_chamber = v["chamber"][wv].astype(int)
+            ep.valve_kind = np.array(
+                [VALVE_KIND_OF_ENUM.get(int(k), "?") for k in v["valve"][wv]], dtype=object
+            )
+            ep.valve_open = v["open"][wv].astype(bool)
+        if pressure is not None:
+            wp = _window(t_p, start, end)
+            if wp.stop > wp.start:
+                ep.pressure_t_ns, ep.pressure_kpa = t_p[wp], kpa[wp]
+        if force is not None:
+            wf = _window(t_f, start, end)
+            if wf.stop > wf.start:
+                ep.force_t_ns, ep.force_n = t_f[wf], newton[wf]
+        out.append(ep)
+    return out, skipped
