@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs/reproduce
 
-.PHONY: reproduce test bench lint format lock clean
+.PHONY: reproduce test bench lint format lock clean firmware avr-toolchain
 
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,10 +17,19 @@ $(STAMP): pyproject.toml requirements.lock
 reproduce: $(STAMP)
 	$(BIN)/punctures reproduce --out $(OUT)
 
-test: $(STAMP)
+test: $(STAMP) firmware
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest
+
+# The Arduino Mega 2560 build (recorder/firmware): prints flash and RAM use, fails over the
+# atmega2560's limits. The toolchain is Debian's; installed here when missing.
+firmware: avr-toolchain
+	$(MAKE) --no-print-directory -C recorder/firmware avr
+
+avr-toolchain:
+	@command -v avr-gcc >/dev/null && test -d /usr/share/arduino/hardware/arduino/avr || \
+		{ apt-get update && apt-get install -y gcc-avr avr-libc arduino-core-avr; }
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 

@@ -112,56 +112,59 @@ class IsolationForestDetector(Detector):
 
 
 class _PackedForest:
-    """An isolation forest's trees as padded arrays, all walked at once with numpy.
+    """An isolation forest's trees as flat arrays, all walked at once with numpy.
 
     Same arithmetic as scikit-learn's `score_samples` (inputs compared in float32, as
     its trees do; path length = depth + c(n) at the leaf), without a Python loop over
     the 100 trees: one episode is scored in tens of microseconds instead of milliseconds.
+    Leaves point to themselves, so every tree can take the forest's largest depth.
     """
 
-    def __init__(self, left, right, feature, threshold, leaf_length, depth, denominator) -> None:
-        self.left, self.right, self.feature, self.threshold = left, right, feature, threshold
-        self.leaf_length, self.depth, self.denominator = leaf_length, depth, denominator
-        self.rows = np.arange(left.shape[0])[:, None]
+    def __init__(
+        self, feature, threshold, children, leaf_length, depth, denominator, width
+    ) -> None:
+        self.feature, self.threshold, self.children = feature, threshold, children
+        self.leaf_length, self.depth, self.denominator, self.width = (
+            leaf_length,
+            depth,
+            denominator,
+            width,
+        )
 
     @classmethod
     def of(cls, forest: IsolationForest) -> _PackedForest:
         from sklearn.ensemble._iforest import _average_path_length
 
         trees = [e.tree_ for e in forest.estimators_]
-        size = max(t.node_count for t in trees)
-        shape = (len(trees), size)
-        left, right = np.full(shape, -1), np.full(shape, -1)
-        feature, threshold, length = np.zeros(shape, int), np.zeros(shape), np.zeros(shape)
+        width = max(t.node_count for t in trees)
+        size = len(trees) * width
+        feature, threshold, length = np.zeros(size, np.int64), np.zeros(size), np.zeros(size)
+        children = np.zeros((size, 2), np.int64)  # [right, left] as flat node indices
         for i, (tree, cols) in enumerate(zip(trees, forest.estimators_features_, strict=True)):
-            n = tree.node_count
-            left[i, :n], right[i, :n] = tree.children_left, tree.children_right
-            feature[i, :n] = np.asarray(cols)[np.maximum(tree.feature, 0)]
-            threshold[i, :n] = tree.threshold
-            length[i, :n] = (
+            n, base = tree.node_count, i * width
+            nodes = np.arange(n)
+            leaf = tree.children_left < 0
+            feature[base : base + n] = np.asarray(cols)[np.maximum(tree.feature, 0)]
+            threshold[base : base + n] = tree.threshold
+            children[base : base + n, 0] = base + np.where(leaf, nodes, tree.children_right)
+            children[base : base + n, 1] = base + np.where(leaf, nodes, tree.children_left)
+            length[base : base + n] = (
                 forest._decision_path_lengths[i] + forest._average_path_length_per_tree[i] - 1.0
             )
         denominator = len(trees) * float(_average_path_length([forest.max_samples_])[0])
-        return cls(
-            left,
-            right,
-            feature,
-            threshold,
-            length,
-            int(max(t.max_depth for t in trees)),
-            denominator,
-        )
+        depth = int(max(t.max_depth for t in trees))
+        return cls(feature, threshold, children.ravel(), length, depth, denominator, width)
 
     def anomaly_score(self, Z: np.ndarray) -> np.ndarray:
         x = Z.astype(np.float32)
-        cols = np.arange(len(x))[None, :]
-        node = np.zeros((self.left.shape[0], len(x)), dtype=int)
+        n_trees = len(self.feature) // self.width
+        row_base = (np.arange(len(x)) * x.shape[1])[None, :]  # flat index of each sample's row
+        flat_x = x.ravel()
+        node = np.repeat((np.arange(n_trees) * self.width)[:, None], len(x), axis=1)
         for _ in range(self.depth):
-            go_left = x[cols, self.feature[self.rows, node]] <= self.threshold[self.rows, node]
-            child = np.where(go_left, self.left[self.rows, node], self.right[self.rows, node])
-            node = np.where(child >= 0, child, node)
-        depths = self.leaf_length[self.rows, node].sum(axis=0)
-        return 2.0 ** (-depths / self.denominator)
+            go_left = flat_x[row_base + self.feature[node]] <= self.threshold[node]
+            node = self.children[2 * node + go_left]
+        return 2.0 ** (-self.leaf_length[node].sum(axis=0) / self.denominator)
 
 
 class AutoencoderNet(torch.nn.Module):

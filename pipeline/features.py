@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 
 from punctures.errors import InvalidInput
@@ -57,40 +58,24 @@ def extract(
 ) -> np.ndarray:
     """(N, 6, L) segments with an (N, L) mask -> (N, 60) features, ordered as FEATURE_NAMES.
 
-    Each row's valid samples must come first (as `signals.segments` lays them out).
-    Episodes of equal length are computed together, each axis a contiguous row, with
-    products summed in one pass (einsum) rather than through temporaries.
+    Each row's valid samples must come first (as `signals.segments` lays them out). All
+    episodes go through one compiled kernel (`_moments`) that reads each axis twice (sums,
+    then central moments), which is what makes the sixty features cost a few memory
+    passes instead of some thirty numpy temporaries.
     """
     conv = conv or FeatureConventions()
     counts = mask.sum(axis=1)
     if np.any(counts < 4):
         raise InvalidInput("segment", "fewer than 4 samples: too short for kurtosis and skewness")
-    if not np.array_equal(mask, np.arange(mask.shape[1])[None, :] < counts[:, None]):
+    first_gap = np.where(mask.all(axis=1), mask.shape[1], mask.argmin(axis=1))
+    if not np.array_equal(first_gap, counts):
         raise InvalidInput("segment mask", "valid samples must come first in each row")
-    out = np.empty((len(segments), 6, len(FEATURES)))
-    for n in np.unique(counts):
-        idx = np.flatnonzero(counts == n)
-        x = segments[idx, :, :n] if n < segments.shape[2] else segments[idx]  # (b, 6, n)
-        out[idx] = _axis_features(x, conv)
-    return np.nan_to_num(out.reshape(len(segments), -1), nan=0.0, posinf=0.0, neginf=0.0)
-
-
-def _axis_features(x: np.ndarray, conv: FeatureConventions) -> np.ndarray:
-    """(b, 6, n) -> (b, 6, 10); see the module docstring for the definitions."""
-    n = x.shape[-1]
-    mean = x.sum(axis=-1) / n
-    d = x - mean[..., None]
-    d2 = d * d
-    m2 = d2.sum(axis=-1) / n
-    m3 = np.einsum("ijk,ijk->ij", d2, d) / n
-    m4 = np.einsum("ijk,ijk->ij", d2, d2) / n
-    rms = np.sqrt(np.einsum("ijk,ijk->ij", x, x) / n)
-    a = np.abs(x)
-    mean_abs = a.sum(axis=-1) / n
-    peak = a.max(axis=-1)
-    np.sqrt(a, out=a)
-    mean_sqrt = a.sum(axis=-1) / n
+    raw = np.empty((len(segments), segments.shape[1], 8))
+    _moments(np.ascontiguousarray(segments, dtype=np.float64), counts.astype(np.int64), raw)
+    mean, m2, m3, m4, mean_sq, mean_abs, mean_sqrt, peak = (raw[..., k] for k in range(8))
+    n = counts[:, None].astype(np.float64)
     std = np.sqrt(m2 * n / (n - conv.std_ddof))
+    rms = np.sqrt(mean_sq)
     with np.errstate(divide="ignore", invalid="ignore"):
         skew = m3 / m2**1.5
         kurt = m4 / m2**2
@@ -112,4 +97,66 @@ def _axis_features(x: np.ndarray, conv: FeatureConventions) -> np.ndarray:
             peak / mean_sqrt**2,
             peak,
         )
-    return np.stack(columns, axis=-1)
+    out = np.stack(columns, axis=-1).reshape(len(segments), -1)
+    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+_BLOCK = 256  # samples summed directly; block sums are then added (keeps rounding ~1e-15)
+
+
+@numba.njit(cache=True, fastmath=True)
+def _moments(
+    x: np.ndarray, counts: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Per (episode, axis): mean, m2, m3, m4 (central, / n), mean of x^2, of |x|, of
+    sqrt|x|, and max|x|, from the first counts[i] samples, in out[i, axis, 0..7]."""
+    for i in range(x.shape[0]):
+        n = counts[i]
+        for c in range(x.shape[1]):
+            s = 0.0
+            sq = 0.0
+            sa = 0.0
+            sr = 0.0
+            peak = 0.0
+            for start in range(0, n, _BLOCK):
+                bs = 0.0
+                bq = 0.0
+                ba = 0.0
+                br = 0.0
+                for k in range(start, min(start + _BLOCK, n)):
+                    v = x[i, c, k]
+                    a = abs(v)
+                    bs += v
+                    bq += v * v
+                    ba += a
+                    br += np.sqrt(a)
+                    peak = max(peak, a)
+                s += bs
+                sq += bq
+                sa += ba
+                sr += br
+            mean = s / n
+            m2 = 0.0
+            m3 = 0.0
+            m4 = 0.0
+            for start in range(0, n, _BLOCK):
+                b2 = 0.0
+                b3 = 0.0
+                b4 = 0.0
+                for k in range(start, min(start + _BLOCK, n)):
+                    d = x[i, c, k] - mean
+                    d2 = d * d
+                    b2 += d2
+                    b3 += d2 * d
+                    b4 += d2 * d2
+                m2 += b2
+                m3 += b3
+                m4 += b4
+            out[i, c, 0] = mean
+            out[i, c, 1] = m2 / n
+            out[i, c, 2] = m3 / n
+            out[i, c, 3] = m4 / n
+            out[i, c, 4] = sq / n
+            out[i, c, 5] = sa / n
+            out[i, c, 6] = sr / n
+            out[i, c, 7] = peak

@@ -95,3 +95,27 @@ def summarise(stream: EpisodeStream) -> dict[str, object]:
     if stream.force is not None:
         out["tip_force_mean_n"] = round(float(stream.force.newton.mean()), 4)
     return out
+
+
+@app.command()
+def emulate(seed: int = SEED) -> None:
+    """Run the firmware's host build on a pseudo-terminal, fed by the simulator.
+
+    Prints `serial:/dev/pts/N` on its first line; pass it to `--rig` in another shell.
+    Serves until stopped (Ctrl-C).
+    """
+    import signal
+    import threading
+
+    from punctures.recorder.serial.emulator import Emulator
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Emulator(seed=seed) as emu:
+        typer.echo(emu.spec)
+        typer.echo(f"firmware host build on {emu.port} (seed {seed}); Ctrl-C stops it", err=True)
+        try:
+            while not stop.wait(0.2) and emu.alive():
+                pass
+        except KeyboardInterrupt:
+            pass

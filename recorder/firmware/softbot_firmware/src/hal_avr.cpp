@@ -1,0 +1,259 @@
+// Hardware layer of the Arduino Mega 2560 (hal.h). Compiled only for the AVR.
+//
+// Wiring table (also in docs/serial-protocol.md):
+//
+//   signal                         Mega pin        notes
+//   chamber c inlet valve          22 + 2 (c - 1)  22 24 26 28 30 32 34, via a logic-level
+//   chamber c exhaust valve        23 + 2 (c - 1)  23 25 27 29 31 33 35  MOSFET + flyback diode
+//   pump                           8               MOSFET, 9 V supply
+//   MPU-6050 SDA / SCL             20 / 21         I2C at 400 kHz, AD0 to GND (address 0x68)
+//   MPU-6050 INT                   2               data-ready interrupt (INT4)
+//   pressure sensor chamber c      A0 + (c - 1)    MPX5050GP, 0-5 V, A0..A6
+//   HX711 DOUT / SCK               40 / 41         load cell for tip force, gain 128
+//   status LED                     13              on while any valve is open
+//
+// A valve pin HIGH opens the valve; every pin is driven LOW before anything else runs.
+#ifdef __AVR__
+#include <Arduino.h>
+#include <Wire.h>
+
+extern "C" {
+#include "hal.h"
+#include "protocol.h"
+}
+#include "hal_avr.h"
+
+static const uint8_t FIRST_VALVE_PIN = 22;
+static const uint8_t PUMP_PIN = 8;
+static const uint8_t IMU_INT_PIN = 2;
+static const uint8_t HX711_DOUT = 40;
+static const uint8_t HX711_SCK = 41;
+static const uint8_t LED_PIN = 13;
+static const uint8_t MPU_ADDR = 0x68;
+
+static volatile uint32_t imu_isr_us;
+static volatile uint16_t imu_isr_count;
+static uint16_t imu_seen;
+static uint8_t imu_ready;
+static uint8_t pressure_mask_;
+static uint32_t pressure_period_us;
+static uint64_t next_pressure_us;
+static uint16_t pressure_last[N_CHAMBERS];
+static uint8_t force_on;
+static uint16_t valves_open_bits;
+
+static void imu_isr() {
+  imu_isr_us = micros();
+  imu_isr_count++;
+}
+
+void hal_avr_begin(void) {
+  for (uint8_t v = 0; v < N_VALVES; v++) {
+    digitalWrite(FIRST_VALVE_PIN + v, LOW);
+    pinMode(FIRST_VALVE_PIN + v, OUTPUT);
+  }
+  digitalWrite(PUMP_PIN, LOW);
+  pinMode(PUMP_PIN, OUTPUT);
+  pinMode(LED_PIN, OUTPUT);
+  pinMode(HX711_SCK, OUTPUT);
+  digitalWrite(HX711_SCK, LOW);
+  pinMode(HX711_DOUT, INPUT);
+  pinMode(IMU_INT_PIN, INPUT);
+  // ADC clock 16 MHz / 32 = 500 kHz: ~26 us per conversion, seven chambers in ~0.2 ms.
+  ADCSRA = (ADCSRA & ~0x07) | 0x05;
+  for (uint8_t c = 0; c < N_CHAMBERS; c++) {
+    pressure_last[c] = 0xFFFF;
+  }
+  Serial.begin(PROTO_BAUD);
+  Wire.begin();
+  Wire.setClock(400000UL);
+  // A disconnected IMU must not hang the loop: the watchdog and the pulses run in it.
+  Wire.setWireTimeout(3000, true);
+}
+
+uint64_t hal_micros(void) {
+  static uint32_t last;
+  static uint32_t high;
+  uint32_t now = micros();
+  if (now < last) {
+    high++;
+  }
+  last = now;
+  return ((uint64_t)high << 32) | now;
+}
+
+void hal_valve(uint8_t index, uint8_t open) {
+  if (index >= N_VALVES) {
+    return;
+  }
+  digitalWrite(FIRST_VALVE_PIN + index, open ? HIGH : LOW);
+  if (open) {
+    valves_open_bits |= (uint16_t)(1u << index);
+  } else {
+    valves_open_bits &= (uint16_t) ~(1u << index);
+  }
+  digitalWrite(LED_PIN, valves_open_bits ? HIGH : LOW);
+}
+
+void hal_pump(uint8_t on) { digitalWrite(PUMP_PIN, on ? HIGH : LOW); }
+
+uint8_t hal_capabilities(void) { return CAP_PRESSURE | CAP_FORCE; }
+
+static uint8_t mpu_write(uint8_t reg, uint8_t value) {
+  Wire.beginTransmission(MPU_ADDR);
+  Wire.write(reg);
+  Wire.write(value);
+  return Wire.endTransmission();
+}
+
+static int16_t mpu_read(uint8_t reg, uint8_t *buf, uint8_t n) {
+  Wire.beginTransmission(MPU_ADDR);
+  Wire.write(reg);
+  if (Wire.endTransmission(false) != 0) {
+    return -1;
+  }
+  if (Wire.requestFrom(MPU_ADDR, n) != n) {
+    return -1;
+  }
+  for (uint8_t i = 0; i < n; i++) {
+    buf[i] = Wire.read();
+  }
+  return n;
+}
+
+uint8_t hal_imu_configure(const imu_config *cfg) {
+  uint8_t who = 0;
+  detachInterrupt(digitalPinToInterrupt(IMU_INT_PIN));
+  imu_ready = 0;
+  if (mpu_read(0x75, &who, 1) != 1 || (who & 0x7E) != 0x68) {
+    return 1;  // no MPU-6050 answers at 0x68
+  }
+  // PWR_MGMT_1: wake, PLL on the X gyro; SMPLRT_DIV; CONFIG (DLPF); GYRO/ACCEL_CONFIG;
+  // INT_PIN_CFG: active high push-pull 50 us pulse; INT_ENABLE: data ready.
+  if (mpu_write(0x6B, 0x01) || mpu_write(0x19, cfg->smplrt_div) ||
+      mpu_write(0x1A, cfg->dlpf_cfg) || mpu_write(0x1B, (uint8_t)(cfg->gyro_fs_sel << 3)) ||
+      mpu_write(0x1C, (uint8_t)(cfg->accel_fs_sel << 3)) || mpu_write(0x37, 0x00) ||
+      mpu_write(0x38, 0x01)) {
+    return 2;  // the IMU did not take the configuration
+  }
+  noInterrupts();
+  imu_isr_count = 0;
+  interrupts();
+  imu_seen = 0;
+  attachInterrupt(digitalPinToInterrupt(IMU_INT_PIN), imu_isr, RISING);
+  imu_ready = 1;
+  return 0;
+}
+
+uint8_t hal_imu_poll(imu_sample *out) {
+  if (!imu_ready) {
+    return 0;
+  }
+  noInterrupts();
+  uint16_t count = imu_isr_count;
+  uint32_t t32 = imu_isr_us;
+  interrupts();
+  if (count == imu_seen) {
+    return 0;
+  }
+  uint8_t raw[14];
+  if (mpu_read(0x3B, raw, 14) != 14) {
+    return 0;
+  }
+  out->missed = (uint16_t)(count - imu_seen - 1u);
+  imu_seen = count;
+  uint64_t now = hal_micros();
+  out->t_us = now - (uint32_t)((uint32_t)now - t32);
+  // Registers 0x3B..0x48: accel x y z, temperature, gyro x y z, big-endian.
+  for (uint8_t i = 0; i < 3; i++) {
+    out->v[i] = (int16_t)((raw[2 * i] << 8) | raw[2 * i + 1]);
+    out->v[3 + i] = (int16_t)((raw[8 + 2 * i] << 8) | raw[8 + 2 * i + 1]);
+  }
+  return 1;
+}
+
+void hal_pressure_configure(uint8_t mask, uint8_t period_ms) {
+  pressure_mask_ = mask;
+  pressure_period_us = (uint32_t)period_ms * 1000UL;
+  next_pressure_us = hal_micros();
+}
+
+uint8_t hal_pressure_poll(pressure_sample *out) {
+  if (!pressure_mask_) {
+    return 0;
+  }
+  uint64_t now = hal_micros();
+  if (now < next_pressure_us) {
+    return 0;
+  }
+  next_pressure_us += pressure_period_us;
+  if (next_pressure_us < now) {
+    next_pressure_us = now + pressure_period_us;  // fell behind: skip, do not burst
+  }
+  out->t_us = now;
+  for (uint8_t c = 0; c < N_CHAMBERS; c++) {
+    uint16_t v = 0;
+    if (pressure_mask_ & (1u << c)) {
+      v = (uint16_t)analogRead(A0 + c);
+      pressure_last[c] = v;
+    }
+    out->counts[c] = v;
+  }
+  return 1;
+}
+
+uint16_t hal_pressure_latest(uint8_t chamber) {
+  if (chamber < 1 || chamber > N_CHAMBERS || !(pressure_mask_ & (1u << (chamber - 1)))) {
+    return 0xFFFF;
+  }
+  return pressure_last[chamber - 1];
+}
+
+void hal_force_configure(uint8_t enable) { force_on = enable; }
+
+uint8_t hal_force_poll(force_sample *out) {
+  if (!force_on || digitalRead(HX711_DOUT) != LOW) {
+    return 0;
+  }
+  // 24 bits, MSB first, then one more clock for channel A gain 128. SCK must not stay
+  // high over 60 us (the HX711 would power down), so each pulse runs with interrupts off.
+  uint32_t value = 0;
+  out->t_us = hal_micros();
+  for (uint8_t i = 0; i < 25; i++) {
+    noInterrupts();
+    digitalWrite(HX711_SCK, HIGH);
+    delayMicroseconds(1);
+    uint8_t bit = digitalRead(HX711_DOUT);
+    digitalWrite(HX711_SCK, LOW);
+    interrupts();
+    if (i < 24) {
+      value = (value << 1) | bit;
+    }
+    delayMicroseconds(1);
+  }
+  if (value & 0x800000UL) {
+    value |= 0xFF000000UL;  // sign-extend the 24-bit two's complement reading
+  }
+  out->counts = (int32_t)value;
+  return 1;
+}
+
+uint16_t hal_serial_read(uint8_t *buf, uint16_t max) {
+  uint16_t n = 0;
+  while (n < max && Serial.available() > 0) {
+    buf[n++] = (uint8_t)Serial.read();
+  }
+  return n;
+}
+
+uint16_t hal_serial_space(void) { return (uint16_t)Serial.availableForWrite(); }
+
+void hal_serial_write(const uint8_t *buf, uint16_t len) { Serial.write(buf, len); }
+
+void hal_note_pulse(uint8_t, uint8_t, uint64_t, uint32_t) {}
+void hal_note_episode(uint8_t, uint64_t, uint32_t) {}
+void hal_note_condition(const uint8_t *, uint8_t) {}
+void hal_note_fault(uint8_t, uint64_t) {}
+void hal_note_cleared(uint64_t) {}
+
+#endif  // __AVR__
