@@ -131,6 +131,19 @@ def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, st
         rows.append((f"{label}, Dataset 1", paper, *cells))
     mse = NOT_EVALUATED if ev.severity is None else f"MSE {ev.severity.summary()['mse']:.4f}"
     rows.append(("severity perceptron (tanh)", "MSE 0.0015", mse, "(no threshold)"))
+    ours = "; ".join(
+        f"Dataset {n}: {_pct(r.accuracy)}"
+        for n in (1, 2, 3)
+        if (r := f("response-ratio", f"dataset{n}", "deployable")) is not None
+    )
+    rows.append(
+        (
+            "response ratio (ours, beyond the paper)",
+            "not in the paper",
+            "(no batch rule)",
+            ours or NOT_EVALUATED,
+        )
+    )
     rows.append(
         (
             "recovery",

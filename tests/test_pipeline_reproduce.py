@@ -26,6 +26,7 @@ PAPER_ROWS = (
     "one-class SVM, Dataset 1",
     "isolation forest (100 learners), Dataset 1",
     "severity perceptron (tanh)",
+    "response ratio (ours, beyond the paper)",
     "recovery",
 )
 
@@ -50,7 +51,7 @@ def test_quick_report_has_every_row_of_the_paper_table(quick):
         assert any(line.startswith(f"| {row} |") for line in table), row
     metrics = json.loads((quick / "report" / "metrics.json").read_text())
     assert [r["result"] for r in metrics["side_by_side"]] == list(PAPER_ROWS)
-    assert all(r["paper_rule"] != "not evaluated" for r in metrics["side_by_side"][:7])
+    assert all("not evaluated" not in r["deployable_rule"] for r in metrics["side_by_side"][:8])
     for fig in metrics["figures"]:
         assert (quick / "report" / fig).stat().st_size > 1000
     names = {Path(f).name for f in metrics["figures"]}
