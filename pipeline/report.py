@@ -148,8 +148,8 @@ def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, st
         (
             "recovery",
             "chambers with severity below 0.3 keep working; intact chambers restore f_ref",
-            "not part of this evaluation",
-            "not part of this evaluation",
+            "see `punctures recover` (docs/recovery.md)",
+            "see `punctures recover` (docs/recovery.md)",
         )
     )
     return rows
