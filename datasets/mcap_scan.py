@@ -37,6 +37,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from punctures.recorder import mcap_format as fmt
+from punctures.recorder.mcap_reader import ChannelMessages
 
 READ_BLOCK = 1 << 20  # bytes hashed per read when skipping
 
@@ -48,22 +49,6 @@ class ChannelInfo:
     schema_name: str
     message_encoding: str
     metadata: dict[str, str]
-
-
-@dataclass
-class ChannelBatch:
-    """Messages of one channel from one chunk, in file order."""
-
-    log_time: np.ndarray  # int64 ns
-    sequence: np.ndarray  # uint32
-    payloads: np.ndarray | list[bytes]  # (n, size) uint8 when every payload has one size
-
-    def __len__(self) -> int:
-        return len(self.log_time)
-
-    def payload(self, i: int) -> bytes:
-        p = self.payloads[i]
-        return p.tobytes() if isinstance(p, np.ndarray) else p
 
 
 @dataclass
@@ -209,9 +194,9 @@ def _walk_records(buf: bytes) -> tuple[list[int], list[tuple[int, int, int]]]:
     return msgs, other
 
 
-def _group(buf: bytes, offsets: np.ndarray, lens: np.ndarray) -> dict[int, ChannelBatch]:
+def _group(buf: bytes, offsets: np.ndarray, lens: np.ndarray) -> dict[int, ChannelMessages]:
     """Group Message records (at `offsets` in `buf`, bodies `lens` long) by channel."""
-    out: dict[int, ChannelBatch] = {}
+    out: dict[int, ChannelMessages] = {}
     if not len(offsets):
         return out
     arr = np.frombuffer(buf, np.uint8)
@@ -233,7 +218,7 @@ def _group(buf: bytes, offsets: np.ndarray, lens: np.ndarray) -> dict[int, Chann
                 bytes(buf[x + fmt.MESSAGE_HEADER_SIZE : x + 9 + k])
                 for x, k in zip(o.tolist(), ln.tolist(), strict=True)
             ]
-        out[int(cid)] = ChannelBatch(log, seq, payload)
+        out[int(cid)] = ChannelMessages(log, seq, payload)
     return out
 
 
@@ -273,7 +258,7 @@ class _Batch:
             self.chunks.append(chunk)
             self.size += len(chunk.inner)
 
-    def flush(self, stream: McapStream) -> Iterator[dict[int, ChannelBatch]]:
+    def flush(self, stream: McapStream) -> Iterator[dict[int, ChannelMessages]]:
         chunks, self.chunks, self.size = self.chunks, [], 0
         if not chunks:
             return
@@ -307,7 +292,7 @@ class McapStream:
         self.path = Path(path)
         self.facts = FileFacts(self.path, self.path.stat().st_size)
 
-    def __iter__(self) -> Iterator[dict[int, ChannelBatch]]:
+    def __iter__(self) -> Iterator[dict[int, ChannelMessages]]:
         facts = self.facts
         with open(self.path, "rb") as fh:
             r = _HashingReader(fh)
@@ -317,7 +302,7 @@ class McapStream:
                 r.skip_to_end()
                 facts.sha256 = r.hash.hexdigest()
 
-    def _walk(self, r: _HashingReader) -> Iterator[dict[int, ChannelBatch]]:
+    def _walk(self, r: _HashingReader) -> Iterator[dict[int, ChannelMessages]]:
         facts = self.facts
         if r.read(8) != fmt.MAGIC:
             facts.problems.append("not an MCAP file (no magic at the start)")

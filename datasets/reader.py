@@ -29,9 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from punctures.datasets.mcap_scan import ChannelBatch, McapStream
+from punctures.datasets.mcap_scan import McapStream
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
+from punctures.recorder.mcap_reader import ChannelMessages
 from punctures.recorder.session_reader import COUNT_FIELDS, LABEL_FIELDS, decode_channel
 from punctures.yamlio import load_yaml
 
@@ -309,7 +310,7 @@ def _layout(kind: str, meta: dict[str, str]) -> msg.FixedLayout:
     return msg.FORCE
 
 
-def _assign(accs: Any, kind: str, data: ChannelBatch, decoded: np.ndarray) -> None:
+def _assign(accs: Any, kind: str, data: ChannelMessages, decoded: np.ndarray) -> None:
     """Hand each open episode the messages inside its [start, end]: slices (no copy)
     when the log times are in order, as every writer we know writes them; masks if not."""
     lt = data.log_time
@@ -329,7 +330,7 @@ def _assign(accs: Any, kind: str, data: ChannelBatch, decoded: np.ndarray) -> No
             acc.parts.setdefault(kind, []).append((lt[sel], data.sequence[sel], decoded[sel]))
 
 
-def _decode(kind: str, data: ChannelBatch, meta: dict[str, str]) -> np.ndarray:
+def _decode(kind: str, data: ChannelMessages, meta: dict[str, str]) -> np.ndarray:
     """Decode a fixed-layout channel with one view and one tag check; payloads that do
     not follow the layout (a writer omitting default fields) go through protobuf."""
     layout = _layout(kind, meta)

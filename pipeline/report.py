@@ -22,6 +22,18 @@ SIMULATED_NOTE = (
 )
 NOT_EVALUATED = "not evaluated"
 EPISODE_SCORES = "episode_scores.parquet"
+# The columns of EPISODE_SCORES, one row per (episode, detector, rule); the viewer reads them.
+EPISODE_SCORE_COLUMNS = (
+    "dataset",
+    "episode_id",
+    "chamber",
+    "detector",
+    "rule",
+    "score",
+    "threshold",
+    "predicted_punctured",
+    "is_punctured",
+)
 
 
 @dataclass
@@ -297,20 +309,7 @@ def write_episode_scores(ev: Evaluation, path: Path) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    rows: dict[str, list] = {
-        k: []
-        for k in (
-            "dataset",
-            "episode_id",
-            "chamber",
-            "detector",
-            "rule",
-            "score",
-            "threshold",
-            "predicted_punctured",
-            "is_punctured",
-        )
-    }
+    rows: dict[str, list] = {k: [] for k in EPISODE_SCORE_COLUMNS}
     for r in ev.detection:
         n = len(r.scores)
         for k, v in (

@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from punctures.errors import DamagedData, InvalidInput
+from punctures.pipeline.report import EPISODE_SCORE_COLUMNS
+from punctures.pipeline.report import EPISODE_SCORES as SCORES_FILE
 from punctures.viewer.filters import EpisodeFilter
 from punctures.viewer.model import Episode, Report, ScoreSeries, SeveritySeries
 
-SCORES_FILE = "episode_scores.parquet"
 METRICS_FILE = "metrics.json"
 
 
@@ -49,17 +50,7 @@ def read_report(folder: Path) -> tuple[Report, dict[str, str]]:
         raise DamagedData(
             f"{path}: not a readable Parquet file ({err.__class__.__name__})"
         ) from None
-    need = {
-        "dataset",
-        "episode_id",
-        "chamber",
-        "detector",
-        "rule",
-        "score",
-        "threshold",
-        "predicted_punctured",
-        "is_punctured",
-    }
+    need = set(EPISODE_SCORE_COLUMNS)
     missing = sorted(need - set(table.column_names))
     if missing:
         raise InvalidInput(str(path), f"not an episode-scores table: lacks {', '.join(missing)}")
