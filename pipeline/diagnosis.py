@@ -33,7 +33,6 @@ from typing import Any
 
 import numpy as np
 
-from punctures import __version__
 from punctures.errors import InvalidInput
 from punctures.pipeline.diagnosis_core import score_episodes
 from punctures.pipeline.episodes import from_streams
@@ -265,9 +264,10 @@ def record_sweep(
     Labels are the condition the rig was given (the simulator's truth; on a real rig,
     what the operator declared), as for any recording.
     """
-    from punctures.recorder.campaign_dir import PLAN_FILE, prepare, session_path
+    from punctures.recorder.campaign_dir import prepare, session_path
     from punctures.recorder.plans import parse_plan
-    from punctures.recorder.session import SessionInfo, SessionWriter
+    from punctures.recorder.runner import session_info
+    from punctures.recorder.session import SessionWriter
 
     protocol = streams[0].protocol
     plan = parse_plan(
@@ -290,19 +290,7 @@ def record_sweep(
     )
     state = prepare(folder, plan, seed, rig_spec, resume=False)
     path = session_path(folder, state.next_session)
-    info = SessionInfo(
-        campaign=plan.name,
-        campaign_id=state.identity.campaign_id,
-        plan_sha256=state.identity.plan_sha256,
-        plan_yaml=(folder / PLAN_FILE).read_text("utf-8"),
-        session=state.next_session,
-        first_episode=0,
-        planned_episodes=len(streams),
-        seed=seed,
-        rig=rig_spec,
-        realtime=False,
-        software_version=__version__,
-    )
+    info = session_info(plan, state, folder, seed, rig_spec, False, len(streams))
     writer = SessionWriter(
         path,
         info,

@@ -130,6 +130,31 @@ def _disk_error(err: OSError, path: Path, written: int, done: int) -> RecordingE
     )
 
 
+def session_info(
+    plan: Plan,
+    state: CampaignState,
+    folder: Path,
+    seed: int,
+    rig_spec: str,
+    realtime: bool,
+    planned: int,
+) -> SessionInfo:
+    """The session-level facts of the next session file of a prepared campaign folder."""
+    return SessionInfo(
+        campaign=plan.name,
+        campaign_id=state.identity.campaign_id,
+        plan_sha256=state.identity.plan_sha256,
+        plan_yaml=(folder / PLAN_FILE).read_text("utf-8"),
+        session=state.next_session,
+        first_episode=state.done,
+        planned_episodes=planned,
+        seed=seed,
+        rig=rig_spec,
+        realtime=realtime,
+        software_version=__version__,
+    )
+
+
 def record_campaign(
     plan: Plan,
     out: Path,
@@ -163,19 +188,7 @@ def record_campaign(
     rig = make_rig(rig_spec, seed, state.done, realtime, state.last_end_ns)
     desc = rig.describe()
     path = session_path(out, state.next_session)
-    info = SessionInfo(
-        campaign=plan.name,
-        campaign_id=state.identity.campaign_id,
-        plan_sha256=state.identity.plan_sha256,
-        plan_yaml=(out / PLAN_FILE).read_text("utf-8"),
-        session=state.next_session,
-        first_episode=state.done,
-        planned_episodes=total,
-        seed=seed,
-        rig=rig_spec,
-        realtime=realtime,
-        software_version=__version__,
-    )
+    info = session_info(plan, state, out, seed, rig_spec, realtime, total)
     try:
         writer = SessionWriter(
             path,
