@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TextIO
 
 from punctures import __version__
+from punctures.errors import InvalidInput
 from punctures.recorder.campaign_dir import (
     PLAN_FILE,
     CampaignState,
@@ -255,6 +256,13 @@ def _announce(
     b = plan.blocks[block]
     head = f"block {block + 1}/{len(plan.blocks)} '{b.name}': {b.prompt}"
     if rig.needs_operator:
-        (confirm or (lambda text: input(text + " ")))(head)
+        try:
+            (confirm or (lambda text: input(text + " ")))(head)
+        except EOFError:
+            raise InvalidInput(
+                "operator",
+                f"no answer to {b.name!r}: standard input closed while waiting for the operator; "
+                "run the recording in a terminal, then resume it with --resume",
+            ) from None
     elif progress:
         progress.write(f"{head} [simulated rig: condition applied, not waiting]\n")
