@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import pytest
 
@@ -14,6 +18,23 @@ from punctures.recorder.sim import SimParams, SimulatedRig
 from punctures.recorder.sim.engine import RawTraces
 from punctures.recorder.sim.params import ImuNoiseParams
 from punctures.recorder.sim.physics import BatchPhysics
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _rerun_analytics_off(tmp_path_factory):
+    """Rerun's viewer and CLI send usage analytics unless disabled in their config file
+    (XDG_CONFIG_HOME/rerun/analytics.json): the tests point every process at a config
+    with analytics off, and never touch the user's own."""
+    config = tmp_path_factory.mktemp("xdg-config")
+    os.environ["XDG_CONFIG_HOME"] = str(config)
+    os.environ["RERUN_ANALYTICS"] = "off"
+    rerun = Path(sys.executable).parent / "rerun"
+    if rerun.exists():
+        subprocess.run(
+            [str(rerun), "analytics", "disable"], capture_output=True, timeout=60, check=False
+        )
+    yield
+
 
 RawRunner = Callable[..., tuple[RawTraces, BatchPhysics]]
 
