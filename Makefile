@@ -27,9 +27,11 @@ test: $(STAMP) firmware
 firmware: avr-toolchain
 	$(MAKE) --no-print-directory -C recorder/firmware avr
 
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
 avr-toolchain:
 	@command -v avr-gcc >/dev/null && test -d /usr/share/arduino/hardware/arduino/avr || \
-		{ apt-get update && apt-get install -y gcc-avr avr-libc arduino-core-avr; }
+		{ $(SUDO) apt-get update && $(SUDO) apt-get install -y gcc-avr avr-libc arduino-core-avr; }
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 

@@ -14,7 +14,7 @@ docs/datasets.md.
     window:    {anchor: inflate_start, before_ms: 100, length_ms: 1000}
     splits:    {ratios: {train: 0.7, test: 0.3}, stratify: [chamber, label], seed: 0}
     require:   {min_per_class: {working: 682, punctured: 706}}
-    parameters: {thresh: 0.4}   # free-form, carried to the catalog and the split files
+    parameters: {paper_thresh: 0.4}   # free-form, carried to the catalog and the split files
 """
 
 from __future__ import annotations
@@ -54,13 +54,23 @@ def _tuple(field_name: str, value: Any, kind: type, allowed: tuple | None = None
     return tuple(out)
 
 
+def _nonempty(field_name: str, value: Any, kind: type, allowed: tuple | None = None) -> tuple:
+    """A selection list; `[]` would select no episode at all, which is always a mistake."""
+    out = _tuple(field_name, value, kind, allowed)
+    if not out:
+        raise InvalidInput(field_name, "an empty list selects no episode; omit it to select any")
+    return out
+
+
 @dataclass(frozen=True)
 class Selection:
-    """Which episodes, by their labels. An empty or null field selects any value."""
+    """Which episodes, by their labels. An omitted or null field selects any value; an
+    empty list is refused (it would select nothing), except `other_failed: []`, which
+    means "no other chamber punctured"."""
 
-    protocols: tuple[str, ...] = ()
-    chambers: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
-    labels: tuple[str, ...] = ("working", "punctured")
+    protocols: tuple[str, ...] | None = ()  # () or null: any
+    chambers: tuple[int, ...] | None = (1, 2, 3, 4, 5, 6, 7)
+    labels: tuple[str, ...] | None = ("working", "punctured")
     contact: bool | None = None
     # chambers punctured besides the one under test: [] none, [3, 5] exactly these,
     # null any
@@ -71,12 +81,20 @@ class Selection:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        set_(self, "protocols", _tuple("protocols", self.protocols or (), str))
-        chambers = _tuple("chambers", self.chambers, int)
+        if self.protocols is None:
+            set_(self, "protocols", ())
+        elif self.protocols != ():
+            set_(self, "protocols", _nonempty("protocols", self.protocols, str))
+        chambers = (1, 2, 3, 4, 5, 6, 7)
+        if self.chambers is not None:
+            chambers = _nonempty("chambers", self.chambers, int)
         for c in chambers:
             check_int("chambers", c, 1, 7)
         set_(self, "chambers", chambers)
-        set_(self, "labels", _tuple("labels", self.labels, str, ("working", "punctured")))
+        labels = ("working", "punctured")
+        if self.labels is not None:
+            labels = _nonempty("labels", self.labels, str, labels)
+        set_(self, "labels", labels)
         if self.contact is not None and not isinstance(self.contact, bool):
             raise InvalidInput("contact", f"expected true, false or null, got {self.contact!r}")
         if self.other_failed is not None:
@@ -85,12 +103,12 @@ class Selection:
                 check_int("other_failed", c, 1, 7)
             set_(self, "other_failed", tuple(sorted(other)))
         if self.diameters_mm is not None:
-            ds = _tuple("diameters_mm", self.diameters_mm, float)
+            ds = _nonempty("diameters_mm", self.diameters_mm, float)
             for d in ds:
                 check_range("diameters_mm", d, 0.0, 5.0, unit="mm")
             set_(self, "diameters_mm", ds)
         if self.campaigns is not None:
-            set_(self, "campaigns", _tuple("campaigns", self.campaigns, str))
+            set_(self, "campaigns", _nonempty("campaigns", self.campaigns, str))
         if self.imu_rate_hz is not None:
             check_range("imu_rate_hz", self.imu_rate_hz, 0.0, 100_000.0, low_inclusive=False)
 

@@ -7,7 +7,7 @@ itself does not trigger a wrong diagnosis), runs the chamber sweep (`diagnosis`)
 excludes every chamber whose severity is at or above the limit (0.3) and raises the
 remaining chambers' pressure equally, P = P0 + u, with a PI loop on the force error,
 
-    u = kp e + ki integral(e dt),  e = f_ref - f,  clamped to [-P0, p_limit - P0]
+    u = kp e + ki integral(e dt),  e = f_ref - f,  clamped to [-P0, p_limit - margin - P0]
 
 (anti-windup: the integral stops while u is clamped). Recovered: |f - f_ref| within
 `tolerance_n` for `settle_s`. Unreachable: u at the pressure limit with f still below
@@ -381,7 +381,10 @@ class RecoveryController:
                 integral += e * cfg.period_s  # anti-windup: no integration into the clamp
             u = float(np.clip(cfg.kp_kpa_per_n * e + cfg.ki_kpa_per_n_s * integral, u_min, u_max))
             within = within + cfg.period_s if abs(e) <= cfg.tolerance_n else 0.0
-            saturated = saturated + cfg.period_s if (u >= u_max and e > cfg.tolerance_n) else 0.0
+            # Saturated: the loop asks for the limit or more (the frozen integral keeps the
+            # clipped output a hair below u_max, so test the demand, not the output).
+            at_limit = raw >= u_max and e > cfg.tolerance_n
+            saturated = saturated + cfg.period_s if at_limit else 0.0
             if within >= cfg.settle_s:
                 self._event(f"recovered: f = {f:.4f} N at P = {p0 + u:.1f} kPa")
                 self._hold(targets(u), scenario.hold_after_s)
@@ -394,11 +397,11 @@ class RecoveryController:
                     t - cfg.settle_s,
                     f"f_ref reached with chambers {keep} at {p0 + u:.1f} kPa",
                 )
-            if saturated >= cfg.saturation_s or t - start_t >= cfg.max_recovery_s:
+            if saturated >= cfg.saturation_s:
                 self._event(
                     f"unreachable: f = {f:.4f} N at the {cfg.pressure_limit_kpa:g} kPa limit"
                 )
-                tg = targets(u_max) if saturated else targets(u)
+                tg = targets(u_max)
                 self._hold(tg, scenario.hold_after_s)
                 return self._result(
                     scenario,
@@ -410,6 +413,20 @@ class RecoveryController:
                     f"f_ref = {f_ref:.4f} N cannot be reached within {cfg.pressure_limit_kpa:g} kPa "
                     f"with chambers {keep}; holding them at the limit (the largest safe force, "
                     f"{f:.4f} N)",
+                )
+            if t - start_t >= cfg.max_recovery_s:
+                self._event(f"unsettled: f = {f:.4f} N after {cfg.max_recovery_s:g} s")
+                self._hold(targets(u), scenario.hold_after_s)
+                return self._result(
+                    scenario,
+                    f_ref,
+                    "unreachable",
+                    diagnosis,
+                    targets(u),
+                    None,
+                    f"f_ref = {f_ref:.4f} N not settled within {cfg.max_recovery_s:g} s with "
+                    f"chambers {keep} below the {cfg.pressure_limit_kpa:g} kPa limit; holding "
+                    f"them at {p0 + u:.1f} kPa ({f:.4f} N)",
                 )
 
     def _result(
@@ -566,7 +583,7 @@ def plot(result: RecoveryResult, path: Path) -> None:
         for a, b in tl.sweeps:
             ax.axvspan(a, b, color="gold", alpha=0.25)
         for t, text in tl.events:
-            if text.startswith(("failure", "recovered", "unreachable")):
+            if text.startswith(("failure", "recovered", "unreachable", "unsettled")):
                 ax.axvline(t, color="0.4", lw=0.8, ls="-.")
     ax_f.set_ylabel("tip force (N)")
     ax_p.set_ylabel("gauge pressure (kPa)")

@@ -10,7 +10,8 @@ lets the writer encode a whole episode with one numpy assignment (over 100,000 I
 messages per second) and a reader decode a chunk with `np.frombuffer`, while any
 protobuf decoder still reads each message normally. A payload whose length differs from
 the layout (a third-party writer omitting zero fields, as protobuf allows) is still valid;
-fast readers must then fall back to a protobuf decoder (`mcap_reader` does).
+fast readers must then fall back to a protobuf decoder
+(`session_reader.decode_channel` does).
 
 The episode boundaries are few and variable (labels, lists), so they go through the
 protobuf runtime. The `.proto` text equivalent is in `docs/recording-format.md`.

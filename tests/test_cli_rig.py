@@ -54,6 +54,10 @@ def test_rig_describe_json():
         (("rig", "run", "--chamber", "3", "--puncture", "12:1.0"), "--puncture chamber"),
         (("rig", "run", "--chamber", "3", "--protocol", "nope.yaml"), "file not found"),
         (("rig", "run", "--chamber", "3", "--rig", "usb"), "--rig"),
+        (("rig", "run", "--chamber", "x"), "Invalid value for '--chamber'"),
+        (("rig", "run", "--bogus"), "No such option: --bogus (see `punctures rig run --help`)"),
+        (("record", "paper-dataset1"), "Missing option '--out'"),
+        (("nosuch",), "No such command 'nosuch'"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle):

@@ -646,3 +646,16 @@ def test_files_of_the_stock_mcap_writer_are_read_through_their_message_indexes(
         "cut before its closing boundary (the recording was cut or damaged)"
     ]
     assert any("cut off" in p or "was cut" in p for p in report.files[0].problems)
+
+
+def test_selection_null_selects_any_and_an_empty_list_is_refused() -> None:
+    from punctures.datasets.recipes import parse_recipe
+    from punctures.errors import InvalidInput
+
+    r = parse_recipe({"name": "r", "select": {"chambers": None, "labels": None}})
+    assert r.select.chambers == (1, 2, 3, 4, 5, 6, 7)
+    assert r.select.labels == ("working", "punctured")
+    assert parse_recipe({"name": "r", "select": {"other_failed": []}}).select.other_failed == ()
+    for field in ("chambers", "labels", "diameters_mm", "campaigns", "protocols"):
+        with pytest.raises(InvalidInput, match=f"{field}.*empty list selects no episode"):
+            parse_recipe({"name": "r", "select": {field: []}})

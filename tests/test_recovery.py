@@ -59,6 +59,11 @@ def test_unrecoverable_is_reported_and_stays_under_the_limit(models):
     assert r.final_force_n < r.f_ref_n - TOLERANCE_N
     limit = r.config.pressure_limit_kpa
     assert all(h.pressure.kpa.max() < limit for h in r.timeline.holds)
+    # Declared at the clamp after saturation_s, not by running out of max_recovery_s.
+    times = {text.split(":")[0]: t for t, text in r.timeline.events}
+    assert times["unreachable"] - times["recovery"] < r.config.max_recovery_s / 2
+    clamp = limit - r.config.limit_margin_kpa
+    assert [t for t in r.final_targets_kpa if t is not None] == [pytest.approx(clamp)] * 4
 
 
 def test_bad_input_one_error_valves_closed(models, tmp_path, capsys):

@@ -25,8 +25,21 @@ from punctures.viewer.model import Episode, Report, ViewData
 OVERLAY_PER_CLASS = 25  # episodes of each class overlaid per chamber: readable and quick
 
 
+def _episode_span(ep: Episode) -> rrb.TimeAxis:
+    """The whole episode on `episode_time`, so that a plot whose samples cover only part of
+    it (the valves switch a few times) lines up with the IMU plots above it."""
+    last = int(ep.imu_t_ns[-1]) if len(ep.imu_t_ns) else ep.start_ns
+    return rrb.TimeAxis(
+        view_range=rr.TimeRange(
+            start=rr.TimeRangeBoundary.absolute(nanos=0),
+            end=rr.TimeRangeBoundary.absolute(nanos=last - ep.start_ns),
+        )
+    )
+
+
 def episode_tab(ep: Episode, title: str) -> rrb.Container:
     root = vp.episode_root(ep.key)
+    span = _episode_span(ep)
     axis_colors = {
         fn(ep.key, axis): rr.SeriesLines(
             colors=[AXIS_COLORS[axis]], names=f"{sym}{axis} ({unit})"
@@ -48,15 +61,20 @@ def episode_tab(ep: Episode, title: str) -> rrb.Container:
         rrb.TimeSeriesView(
             origin=f"{root}/valves",
             name="valves as executed, per chamber inlet/exhaust (1 open, 0 closed)",
+            axis_x=span,
             axis_y=rrb.ScalarAxis(range=(-0.1, 1.1)),
         ),
     ]
     if ep.pressure_t_ns is not None:
         plots.append(
-            rrb.TimeSeriesView(origin=f"{root}/pressure", name="chamber pressure (kPa gauge)")
+            rrb.TimeSeriesView(
+                origin=f"{root}/pressure", name="chamber pressure (kPa gauge)", axis_x=span
+            )
         )
     if ep.force_t_ns is not None:
-        plots.append(rrb.TimeSeriesView(origin=vp.tip_force(ep.key), name="tip force (N)"))
+        plots.append(
+            rrb.TimeSeriesView(origin=vp.tip_force(ep.key), name="tip force (N)", axis_x=span)
+        )
     return rrb.Horizontal(
         rrb.Vertical(*plots),
         rrb.TextDocumentView(origin=vp.labels(ep.key), name="labels"),

@@ -67,8 +67,8 @@ def recover(
         ..., "--scenario", help="severe, two-punctures, minor, unrecoverable."
     ),
     out: Path = typer.Option(..., "--out", help="Folder for recovery.mcap, .png, summary.json."),
-    models: Path | None = typer.Option(
-        None, "--models", help="Models folder (default: train small ones on the simulator)."
+    models: Path = typer.Option(
+        ..., "--models", help="A models folder from `punctures train` or `reproduce --quick`."
     ),
     config: Path | None = typer.Option(None, "--config", help="RecoveryConfig YAML."),
     seed: int = typer.Option(0, "--seed", help="Simulated rig seed."),
@@ -90,10 +90,6 @@ def recover(
     )
     if rig != "sim":
         raise InvalidInput("--rig", "recovery scenarios run on the simulated rig only (--rig sim)")
-    if models is None:
-        raise InvalidInput(
-            "--models", "give a models folder (`punctures reproduce --quick` makes one)"
-        )
     model_set = load_models(models)
     if out.exists() and any(out.iterdir()):
         raise InvalidInput("--out", f"{out} is not empty; choose an empty or new folder")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 
 import typer
+from typer._click import exceptions as click_errors  # typer 0.29 vendors click
 
 from punctures import __version__
 from punctures.cli import datasets, diagnose, models, record, recordings, reproduce, rig
@@ -51,12 +52,30 @@ def _root(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run the CLI; user mistakes end as `error: <what>: <why>` and exit 1 or 2."""
+    """Run the CLI; user mistakes end as `error: <what>: <why>` and exit 1 or 2.
+
+    Usage mistakes (a missing option, a value of the wrong type, an unknown command) are
+    click's; they get the same one line, naming the command's `--help`, instead of
+    click's boxed usage text."""
     try:
-        app(args=argv, prog_name="punctures", standalone_mode=True)
+        code = app(args=argv, prog_name="punctures", standalone_mode=False)
     except PuncturesError as err:
         typer.echo(f"error: {err}", err=True)
         sys.exit(err.exit_code)
+    except click_errors.NoArgsIsHelpError as err:
+        typer.echo(err.format_message(), err=True)
+        sys.exit(2)
+    except click_errors.UsageError as err:
+        command = err.ctx.command_path if err.ctx is not None else "punctures"
+        typer.echo(f"error: {err.format_message()} (see `{command} --help`)", err=True)
+        sys.exit(err.exit_code)
+    except click_errors.ClickException as err:
+        typer.echo(f"error: {err.format_message()}", err=True)
+        sys.exit(err.exit_code)
+    except typer.Abort:
+        typer.echo("error: interrupted", err=True)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ select:
 window:
   anchor: inflate_start     # the executed inlet opening of the chamber under test
   before_ms: 100
-  length_ms: 1000           # 20 ms inflate + 500 ms delay + 20 ms deflate + 460 ms response
+  length_ms: 1000           # 20 ms inflate + 500 ms delay + 20 ms deflate + 360 ms response, after 100 ms before_ms
 splits:
   ratios: {train: 0.7, test: 0.3}
   stratify: [chamber, label]

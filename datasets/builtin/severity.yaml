@@ -14,7 +14,7 @@ select:
 window:
   anchor: inflate_start
   before_ms: 100
-  length_ms: 1300           # 20 + 500 + 320 ms of four deflation pulses + 460 ms response
+  length_ms: 1300           # 20 + 500 + 320 ms of four deflation pulses + 360 ms response, after 100 ms before_ms
 splits:
   ratios: {train: 0.7, test: 0.3}
   stratify: [diameter_mm]

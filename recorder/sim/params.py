@@ -60,14 +60,15 @@ class MechanicalParams:
     segment_mass_g: float = 4.0  # ~4.5 mL of silicone (1.07 g/mL) less the cavity
     tip_mass_g: float = 3.0  # MPU-6050 breakout (~2 g) and its wires at the tip
     # Segment bending stiffness EI/L with E ~ 1 MPa (Smooth-Sil / Dragon Skin 30 class),
-    # a 20 x 15 mm section: EI = E b h^3 / 12 = 5.6e-3 N m^2, over 15 mm: 0.375 N m/rad.
+    # a 20 x 15 mm section: EI = E b h^3 / 12 = 5.6e-3 N m^2, over 15 mm: 0.375 N m/rad;
+    # rounded down to 0.35 for the cavities, which take some of the section away.
     bending_stiffness_nm_per_rad: float = 0.35
     # Inflated elastomer stiffens: +1.5 % per kPa (+30 % at 20 kPa; estimate).
     pressure_stiffening_per_kpa: float = 0.015
     # Bending moment per kPa: chamber section ~1 cm^2 acting 5 mm off the neutral axis.
     moment_nm_per_kpa: float = 5.0e-4
     # Stiffness-proportional (Rayleigh) damping coefficient: gives the first bending mode
-    # a damping ratio of a few percent, the higher modes much more (silicone loss factor).
+    # a damping ratio of about 10 %, the higher modes much more (silicone loss factor).
     damping_s: float = 0.0055
     gravity: float = 9.80665  # m/s^2
     # Tip contact (Dataset 3, recovery): a fixed object on the bending side, touched by
