@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 from punctures.errors import InvalidInput
@@ -26,6 +28,8 @@ def check_range(
     unit: str = "",
 ) -> float:
     """Return `value` as a float if it lies in the range, else raise naming the range."""
+    if isinstance(value, bool):  # float(True) is 1.0: a YAML `true` is never a quantity
+        raise InvalidInput(field, f"expected a number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -67,3 +71,21 @@ def from_mapping(cls: type[T], data: Any, where: str) -> T:
         if err.field.startswith(f"{where}."):
             raise
         raise InvalidInput(f"{where}.{err.field}", err.message) from None
+
+
+def check_output_dir(option: str, path: Path) -> Path:
+    """Check, before any work is done, that a command can write the folder `path`: new or
+    empty (so nothing earlier is overwritten) and creatable. Nothing is created here, so
+    a command refused later leaves nothing behind."""
+    if path.exists() and not path.is_dir():
+        raise InvalidInput(option, f"{path} is a file; give a new or empty folder")
+    if path.is_dir() and any(path.iterdir()):
+        raise InvalidInput(option, f"{path} is not empty; give a new or empty folder")
+    parent = path.absolute()
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InvalidInput(option, f"cannot create {path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InvalidInput(option, f"cannot create {path}: {parent} is not writable")
+    return path

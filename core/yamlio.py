@@ -17,6 +17,8 @@ def load_yaml(path: str | Path) -> Any:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InvalidInput(str(p), "file not found") from None
+    except UnicodeDecodeError:
+        raise InvalidInput(str(p), "not a UTF-8 text file; give a YAML file") from None
     except OSError as err:
         raise InvalidInput(str(p), f"cannot read: {err.strerror}") from None
     try:

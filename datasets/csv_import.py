@@ -47,6 +47,7 @@ from punctures.recorder.protocols import Protocol, get_protocol
 from punctures.recorder.rig import ImuConfig, RigDescription
 from punctures.recorder.session import SessionInfo, SessionWriter
 from punctures.recorder.streams import EXHAUST, INLET, EpisodeStream, ImuSamples, ValveEvents
+from punctures.validate import check_output_dir
 from punctures.yamlio import dump_yaml, load_yaml
 
 ACCEL_SCALE = 1e-5  # m/s^2 per count
@@ -360,8 +361,7 @@ def _condition(labels: dict[str, Any], where: str) -> tuple[int, Condition]:
 
 def import_csv(mapping: Mapping, out: Path) -> ImportResult:
     """Convert the mapping's CSV files into the campaign folder `out` (must be new)."""
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InvalidInput("--out", f"{out} exists and is not empty; choose a new folder")
+    check_output_dir("--out", out)
     files = sorted(p for p in mapping.root.glob(mapping.files) if p.is_file())
     if not files:
         raise InvalidInput(

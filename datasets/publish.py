@@ -21,7 +21,8 @@ from pathlib import Path
 
 from punctures.datasets.catalog import Catalog, DatasetEntry, sha256_file, verify_entry
 from punctures.datasets.parquet_io import UNITS
-from punctures.errors import DamagedData, InvalidInput
+from punctures.errors import DamagedData
+from punctures.validate import check_output_dir
 from punctures.yamlio import dump_yaml
 
 COLUMN_MEANINGS = {
@@ -158,8 +159,7 @@ def dataset_card(entry: DatasetEntry) -> str:
 
 def publish(catalog: Catalog, entry: DatasetEntry, out: Path) -> Path:
     """Write the published folder `out` (module docstring); returns it."""
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InvalidInput("--out", f"{out} exists and is not empty; choose a new folder")
+    check_output_dir("--out", out)
     check = verify_entry(catalog, entry)
     if not check.ok:
         raise DamagedData(

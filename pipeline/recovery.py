@@ -206,11 +206,12 @@ class RecoveryController:
             raise InvalidInput(
                 "--rig", "recovery needs a tip-force sensor and this rig has none (force_rate_hz)"
             )
-        if config.pressure_limit_kpa < desc.nominal_pressure_kpa:
+        if config.pressure_limit_kpa - config.limit_margin_kpa < desc.nominal_pressure_kpa:
             raise InvalidInput(
                 "pressure_limit_kpa",
-                f"{config.pressure_limit_kpa:g} kPa is below the rig's nominal pressure "
-                f"{desc.nominal_pressure_kpa:g} kPa; the chambers could not even hold P0",
+                f"{config.pressure_limit_kpa:g} kPa less the {config.limit_margin_kpa:g} kPa "
+                f"margin is below the rig's nominal pressure {desc.nominal_pressure_kpa:g} kPa; "
+                "the chambers could not even hold P0",
             )
         check_compatible(models, desc, config.detector)
         self.rig, self.models, self.config = rig, models, config

@@ -42,6 +42,7 @@ def train(
     with `severity_ref`, the severity model on that dataset's training split."""
     config = config or TrainConfig()
     train_set, entry = open_split(detection_ref, catalog, default_split="train")
+    sev = open_split(severity_ref, catalog, default_split="train") if severity_ref else None
     _say(
         progress,
         f"training detectors on {train_set.name}: {len(train_set)} episodes, {int((~train_set.is_punctured).sum())} working",
@@ -55,8 +56,8 @@ def train(
         "imu_rate_hz": float(train_set.imu_rate_hz),
     }
     severity = None
-    if severity_ref:
-        sev_set, sev_entry = open_split(severity_ref, catalog, default_split="train")
+    if sev is not None:
+        sev_set, sev_entry = sev
         _say(progress, f"training the severity model on {sev_set.name}: {len(sev_set)} episodes")
         severity = SeverityModel(n_features=config.n_features).fit(
             paper_features(sev_set, config), sev_set

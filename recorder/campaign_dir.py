@@ -118,11 +118,26 @@ class CampaignState:
     done: int  # episodes 0..done-1 are complete
     next_session: int
     last_end_ns: int | None = None  # rig clock at the end of episode done-1
+    created_folder: bool = False  # this call made the folder
+    created_manifest: bool = False  # this call wrote plan.yaml and campaign.yaml
+
+    def discard_if_new(self) -> None:
+        """Undo a new campaign's manifest (and folder) when its rig could not be opened,
+        so that the same folder can be used again with the right rig."""
+        if not self.created_manifest or session_files(self.folder):
+            return
+        for name in (PLAN_FILE, MANIFEST):
+            (self.folder / name).unlink(missing_ok=True)
+        if self.created_folder and not any(self.folder.iterdir()):
+            self.folder.rmdir()
 
 
 def prepare(folder: Path, plan: Plan, seed: int, rig: str, resume: bool) -> CampaignState:
     """Create or reopen the campaign folder; refuse one that holds something else."""
     ident = identity_of(plan, seed, rig)
+    if resume and not folder.is_dir():
+        raise InvalidInput("--resume", f"{folder} does not exist: nothing to resume; drop --resume")
+    created_folder = not folder.exists()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -147,7 +162,7 @@ def prepare(folder: Path, plan: Plan, seed: int, rig: str, resume: bool) -> Camp
             _atomic_write(folder / MANIFEST, dump_yaml(ident.to_dict()))
         except OSError as err:
             raise RecordingError(f"--out {folder}: cannot write ({err.strerror})") from None
-        return CampaignState(folder, ident, 0, 1)
+        return CampaignState(folder, ident, 0, 1, None, created_folder, True)
     theirs = (
         f"plan {manifest.get('plan')!r}, seed {manifest.get('seed')}, rig {manifest.get('rig')}"
     )
@@ -166,8 +181,9 @@ def prepare(folder: Path, plan: Plan, seed: int, rig: str, resume: bool) -> Camp
     stray = sorted(set(complete) - set(range(done)))
     if stray:
         raise DamagedData(
-            f"{folder}: episodes {stray[:5]} are complete but episode {done} is not; the "
-            "campaign cannot be resumed in order; run `punctures recordings check` on it"
+            f"{folder}: episodes {stray[:5]} are complete but episode {done} is not, so the "
+            "campaign cannot be resumed in order; record it again into a new folder, or build "
+            "datasets from it as it is (`punctures recordings check` shows what is missing)"
         )
     for eid in range(done):
         bad = labels_match(episodes[eid], complete[eid][1])

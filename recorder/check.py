@@ -277,6 +277,8 @@ def format_report(r: CheckReport) -> str:
     lines: list[str] = []
     for f in r.files:
         state = "whole" if f.whole else f"cut ({f.note})"
+        if f.whole and f.problems:
+            state = "whole, with damage (see DAMAGED below)"
         lines.append(f"{Path(f.file).name}: {state}")
         lines.append(
             f"  episodes: {len(f.episodes_complete)} complete, {len(f.episodes_incomplete)} incomplete"
@@ -298,15 +300,29 @@ def format_report(r: CheckReport) -> str:
     if c is not None:
         planned = "?" if c.planned is None else str(c.planned)
         lines.append(f"campaign: {c.complete} of {planned} planned episodes complete")
-        if c.missing:
+        if (
+            c.missing
+            and c.missing[-1] - c.missing[0] + 1 == len(c.missing) == c.planned - c.missing[0]
+        ):
             lines.append(
                 f"  not recorded yet: {len(c.missing)} (from episode {c.missing[0]}; resume with --resume)"
+            )
+        elif c.missing:
+            lines.append(
+                f"  missing between complete episodes: {_ids(c.missing)}; --resume continues "
+                "only in order, so record the campaign again into a new folder, or build "
+                "datasets from it as it is (they leave the missing episodes out)"
             )
         if c.superseded:
             lines.append(f"  re-recorded after a cut: episodes {_ids(c.superseded)}")
     if r.damaged:
         lines.append("DAMAGED:")
         lines += [f"  {d}" for d in r.damaged]
+    elif c is None and any(not f.whole for f in r.files):
+        lines.append(
+            "ok: no damaged episode in what the file holds; it is cut, so episodes after the "
+            "cut are not in it (check the campaign folder to see what is missing)"
+        )
     else:
         lines.append("ok: nothing damaged")
     return "\n".join(lines)

@@ -186,7 +186,11 @@ def record_campaign(
     todo = episodes[state.done :]
     if limit is not None:
         todo = todo[:limit]
-    rig = make_rig(rig_spec, seed, state.done, realtime, state.last_end_ns)
+    try:
+        rig = make_rig(rig_spec, seed, state.done, realtime, state.last_end_ns)
+    except BaseException:
+        state.discard_if_new()
+        raise
     desc = rig.describe()
     path = session_path(out, state.next_session)
     info = session_info(plan, state, out, seed, rig_spec, realtime, total)

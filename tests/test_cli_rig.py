@@ -58,6 +58,7 @@ def test_rig_describe_json():
         (("rig", "run", "--bogus"), "No such option: --bogus (see `punctures rig run --help`)"),
         (("record", "paper-dataset1"), "Missing option '--out'"),
         (("nosuch",), "No such command 'nosuch'"),
+        (("rig", "run", "--chamber", "3", "--set", "inflate_ms=true"), "expected a number"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle):
@@ -74,3 +75,16 @@ def test_unknown_field_in_a_protocol_file(tmp_path):
     result = run("rig", "run", "--chamber", "2", "--protocol", str(path))
     assert result.returncode == 2
     assert "protocol.pulses: unknown field" in result.stderr
+
+
+def test_a_protocol_file_that_is_not_text(tmp_path):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(b"\xff\xfe\x00binary")
+    result = run("rig", "run", "--chamber", "2", "--protocol", str(path))
+    assert result.returncode == 2 and "not a UTF-8 text file" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_datasets_list_of_a_named_catalog_that_does_not_exist(tmp_path):
+    result = run("datasets", "list", "--catalog", str(tmp_path / "nosuch.yaml"))
+    assert result.returncode == 2 and "nosuch.yaml" in result.stderr

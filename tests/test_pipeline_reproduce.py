@@ -205,6 +205,54 @@ def test_bad_input(quick, tmp_path):
     )
 
 
+def test_output_folders_are_checked_before_any_work(quick, tmp_path):
+    cat = str(quick / "catalog.yaml")
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    _one_error_line(
+        run("train", "dataset1@1.0.0", "--out", str(blocker / "m"), "--catalog", cat, cwd=tmp_path),
+        "is a file, not a folder",
+    )
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    _one_error_line(
+        run("train", "dataset1@1.0.0", "--out", str(mine), "--catalog", cat, cwd=tmp_path),
+        "not empty",
+    )
+    _one_error_line(
+        run(
+            "evaluate",
+            str(quick / "models"),
+            "--on",
+            "dataset1@1.0.0",
+            "--report",
+            str(mine),
+            "--catalog",
+            cat,
+            cwd=tmp_path,
+        ),
+        "not empty",
+    )
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    # the severity dataset is looked up before the detectors are trained
+    _one_error_line(
+        run(
+            "train",
+            "dataset1@1.0.0",
+            "--severity",
+            "nosuch@1.0.0",
+            "--out",
+            str(tmp_path / "m"),
+            "--catalog",
+            cat,
+            cwd=tmp_path,
+        ),
+        "nosuch",
+    )
+    assert not (tmp_path / "m").exists()
+
+
 def test_split_without_the_needed_columns(quick, tmp_path):
     from punctures.errors import InvalidInput
     from punctures.pipeline.episodes import read_split

@@ -158,6 +158,20 @@ def test_unwritable_folder(tmp_path, capsys) -> None:
     assert code == 2 and "not empty" in err
 
 
+def test_a_rig_that_fails_to_open_leaves_the_folder_usable(tmp_path, capsys) -> None:
+    plan = write_plan(tmp_path)
+    out = tmp_path / "campaign"
+    code, _, err = run_cli(["record", str(plan), "--out", str(out), "--rig", "usb"], capsys)
+    assert code == 2 and "--rig" in err
+    assert not out.exists()  # no manifest naming the wrong rig is left behind
+    code, _, err = run_cli(["record", str(plan), "--out", str(out), "--limit", "1"], capsys)
+    assert code == 0, err
+    code, _, err = run_cli(
+        ["record", str(plan), "--out", str(tmp_path / "none"), "--resume"], capsys
+    )
+    assert code == 2 and "nothing to resume" in err and not (tmp_path / "none").exists()
+
+
 def test_puncture_option_fills_open_blocks(tmp_path, capsys) -> None:
     plan = write_plan(tmp_path, "name: open\nblocks:\n  - chambers: [4]\n    repetitions: 2\n")
     out = tmp_path / "c"

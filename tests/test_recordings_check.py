@@ -118,3 +118,21 @@ def test_flagged_episode_is_reported(tmp_path, capsys) -> None:
     }
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap")], capsys)
     assert code == 1 and "episode 1 flagged by the rig: 2 damaged frames" in out
+
+
+def test_a_damaged_chunk_mid_campaign_says_what_to_do(tmp_path, capsys) -> None:
+    from recorder_helpers import write_plan
+
+    plan = write_plan(tmp_path)
+    out = tmp_path / "camp"
+    assert run_cli(["record", str(plan), "--out", str(out)], capsys)[0] == 0
+    session = out / "session-0001.mcap"
+    data = bytearray(session.read_bytes())
+    data[len(data) // 4 : len(data) // 4 + 4] = b"ZZZZ"  # inside an early episode's chunk
+    session.write_bytes(bytes(data))
+    code, report, _ = run_cli(["recordings", "check", str(out)], capsys)
+    assert code == 1 and "fails its CRC" in report
+    assert "whole, with damage" in report and "resume with --resume" not in report
+    assert "missing between complete episodes" in report
+    code, _, err = run_cli(["record", str(plan), "--out", str(out), "--resume"], capsys)
+    assert code == 1 and "record it again into a new folder" in err

@@ -73,6 +73,8 @@ def test_bad_input_one_error_valves_closed(models, tmp_path, capsys):
     assert not rig.valves_open
     with pytest.raises(InvalidInput, match="below the rig's nominal"):
         RecoveryController(SimulatedRig(seed=0), models, RecoveryConfig(pressure_limit_kpa=15.0))
+    with pytest.raises(InvalidInput, match="margin is below the rig's nominal"):  # 21 - 2 < 20
+        RecoveryController(SimulatedRig(seed=0), models, RecoveryConfig(pressure_limit_kpa=21.0))
     with pytest.raises(InvalidInput, match="unknown field"):
         RecoveryConfig.from_dict({"f_reference": 1.0})
     folder = tmp_path / "m"

@@ -75,7 +75,8 @@ def list_(catalog: Path = CATALOG, json: bool = JSON) -> None:
     """List every dataset version in the catalog."""
     from punctures.datasets.catalog import load_catalog
 
-    cat = load_catalog(_catalog_path(catalog), must_exist=False)
+    # a catalog named with --catalog must exist; the default one may not have been made yet
+    cat = load_catalog(_catalog_path(catalog), must_exist=catalog is not None)
     rows = [
         {
             "dataset": e.ref,

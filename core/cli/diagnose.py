@@ -8,6 +8,7 @@ import typer
 
 from punctures.cli.options import condition_from_options, echo_json
 from punctures.errors import InvalidInput
+from punctures.validate import check_output_dir
 
 
 def _open_rig(spec: str, seed: int):
@@ -91,8 +92,7 @@ def recover(
     if rig != "sim":
         raise InvalidInput("--rig", "recovery scenarios run on the simulated rig only (--rig sim)")
     model_set = load_models(models)
-    if out.exists() and any(out.iterdir()):
-        raise InvalidInput("--out", f"{out} is not empty; choose an empty or new folder")
+    check_output_dir("--out", out)
     with _open_rig(rig, seed) as r:
         controller = RecoveryController(r, model_set, cfg, record_dir=out, seed=seed)
         result = controller.run(chosen)

@@ -72,6 +72,10 @@ def main(argv: list[str] | None = None) -> None:
     except click_errors.ClickException as err:
         typer.echo(f"error: {err.format_message()}", err=True)
         sys.exit(err.exit_code)
+    except OSError as err:  # a path no earlier check caught: still one line, exit 2
+        where = f"{err.filename}: " if err.filename else ""
+        typer.echo(f"error: {where}{err.strerror or err}; check the path", err=True)
+        sys.exit(2)
     except typer.Abort:
         typer.echo("error: interrupted", err=True)
         sys.exit(130)

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from punctures.cli.options import echo_json
+from punctures.validate import check_output_dir
 
 CATALOG = typer.Option(
     None,
@@ -30,6 +31,7 @@ def train(
     from punctures.pipeline import workflow
     from punctures.pipeline.model_store import save_models
 
+    check_output_dir("--out", out)
     models = workflow.train(dataset, severity, catalog)
     save_models(models, out)
     summary = {
@@ -72,7 +74,9 @@ def evaluate(
     from punctures.pipeline.model_store import load_models
     from punctures.pipeline.report import side_by_side, write_report
 
-    evaluation = workflow.evaluate(load_models(models), list(on), catalog)
+    loaded = load_models(models)
+    check_output_dir("--report", report)
+    evaluation = workflow.evaluate(loaded, list(on), catalog)
     path = write_report(evaluation, report)
     rows = side_by_side(evaluation)
     if json:
