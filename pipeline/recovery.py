@@ -355,15 +355,15 @@ class RecoveryController:
         def targets(u: float) -> tuple[float | None, ...]:
             return tuple(p0 + u if c in keep else None for c in range(1, n + 1))
 
+        def finish(outcome: str, u: float, settled: float | None, message: str) -> RecoveryResult:
+            """Hold the final state for the scenario's last stretch and report it."""
+            self._hold(targets(u), scenario.hold_after_s)
+            return self._result(scenario, f_ref, outcome, diagnosis, targets(u), settled, message)
+
         if not keep:
-            tg = targets(0.0)
-            self._hold(tg, scenario.hold_after_s)
-            return self._result(
-                scenario,
-                f_ref,
+            return finish(
                 "unreachable",
-                diagnosis,
-                tg,
+                0.0,
                 None,
                 "every chamber is excluded: no chamber left to restore the force; all vented",
             )
@@ -388,13 +388,9 @@ class RecoveryController:
             saturated = saturated + cfg.period_s if at_limit else 0.0
             if within >= cfg.settle_s:
                 self._event(f"recovered: f = {f:.4f} N at P = {p0 + u:.1f} kPa")
-                self._hold(targets(u), scenario.hold_after_s)
-                return self._result(
-                    scenario,
-                    f_ref,
+                return finish(
                     "recovered",
-                    diagnosis,
-                    targets(u),
+                    u,
                     t - cfg.settle_s,
                     f"f_ref reached with chambers {keep} at {p0 + u:.1f} kPa",
                 )
@@ -402,14 +398,9 @@ class RecoveryController:
                 self._event(
                     f"unreachable: f = {f:.4f} N at the {cfg.pressure_limit_kpa:g} kPa limit"
                 )
-                tg = targets(u_max)
-                self._hold(tg, scenario.hold_after_s)
-                return self._result(
-                    scenario,
-                    f_ref,
+                return finish(
                     "unreachable",
-                    diagnosis,
-                    tg,
+                    u_max,
                     None,
                     f"f_ref = {f_ref:.4f} N cannot be reached within {cfg.pressure_limit_kpa:g} kPa "
                     f"with chambers {keep}; holding them at the limit (the largest safe force, "
@@ -417,13 +408,9 @@ class RecoveryController:
                 )
             if t - start_t >= cfg.max_recovery_s:
                 self._event(f"unsettled: f = {f:.4f} N after {cfg.max_recovery_s:g} s")
-                self._hold(targets(u), scenario.hold_after_s)
-                return self._result(
-                    scenario,
-                    f_ref,
+                return finish(
                     "unreachable",
-                    diagnosis,
-                    targets(u),
+                    u,
                     None,
                     f"f_ref = {f_ref:.4f} N not settled within {cfg.max_recovery_s:g} s with "
                     f"chambers {keep} below the {cfg.pressure_limit_kpa:g} kPa limit; holding "

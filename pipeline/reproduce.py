@@ -22,6 +22,7 @@ from pathlib import Path
 
 from punctures.datasets.build import build_dataset
 from punctures.datasets.recipes import Requirements, load_recipe
+from punctures.errors import InvalidInput
 from punctures.pipeline import workflow
 from punctures.pipeline.model_store import save_models
 from punctures.pipeline.report import Evaluation, write_report
@@ -30,6 +31,8 @@ from punctures.recorder.runner import record_campaign
 
 PLANS = ("paper-dataset1", "paper-dataset2", "paper-dataset3", "paper-severity")
 RECIPES = ("dataset1", "dataset2", "dataset3", "severity")
+# what a reproduce folder holds: rerunning into one reuses it, anything else is refused
+_OWN = {"recordings", "catalog.yaml", "catalog.yaml.lock", "models", "report", *RECIPES}
 VERSION = "1.0.0"
 QUICK_FRACTION = 0.1
 
@@ -53,6 +56,18 @@ def reproduce(
     progress: Callable[[str], None] | None = workflow.stderr,
 ) -> tuple[Evaluation, Path, dict[str, float]]:
     """Run the four stages; returns the evaluation, the report path and stage times (s)."""
+    if out.is_dir():
+        foreign = sorted(
+            p.name for p in out.iterdir() if p.name not in _OWN and not p.name.startswith(".")
+        )
+        if foreign:
+            raise InvalidInput(
+                "--out",
+                f"{out} holds {', '.join(foreign[:3])}, which `reproduce` did not write; "
+                "give a new folder or one an earlier `reproduce` made",
+            )
+    elif out.exists():
+        raise InvalidInput("--out", f"{out} is a file; give a new folder")
     out.mkdir(parents=True, exist_ok=True)
     times: dict[str, float] = {}
     start = time.perf_counter()

@@ -171,7 +171,8 @@ def prepare(folder: Path, plan: Plan, seed: int, rig: str, resume: bool) -> Camp
         raise InvalidInput(
             "--out",
             f"{folder} holds a different campaign ({theirs}; the {what} differs); "
-            "choose another folder, or the same plan, --seed and --rig to resume it",
+            "choose another folder, or record the same plan with the same seed and rig to "
+            "resume it",
         )
     complete = complete_episodes(folder)
     episodes = plan.episodes()

@@ -70,6 +70,7 @@ class McapScan:
     has_summary: bool = False  # Data End, summary and Footer were all found
     readable_bytes: int = 0  # end of the last whole record
     problem: str | None = None  # why the scan stopped early or skipped data
+    is_mcap: bool = True  # False: the file does not start with the MCAP magic
 
     def topic(self, topic: str) -> ChannelMessages | None:
         for cid, ch in self.channels.items():
@@ -274,6 +275,7 @@ def scan_mcap(path: str | Path) -> McapScan:
     scan = McapScan(path=p, size=len(buf))
     if buf[:8] != fmt.MAGIC:
         scan.problem = "not an MCAP file (no magic at the start)"
+        scan.is_mcap = False
         return scan
     col = _Collector()
     scan.readable_bytes = _walk(buf, 8, len(buf), scan, col, top=True)

@@ -235,6 +235,8 @@ def test_output_folders_are_checked_before_any_work(quick, tmp_path):
         "not empty",
     )
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+    _one_error_line(run("reproduce", "--out", str(mine), "--quick", cwd=tmp_path), "notes.txt")
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
     # the severity dataset is looked up before the detectors are trained
     _one_error_line(
         run(

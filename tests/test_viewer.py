@@ -282,6 +282,7 @@ def test_report_view_has_score_and_threshold_of_every_test_episode(
     [
         (["/no/such/thing"], "no such file or folder"),
         (["{txt}"], "no known kind"),
+        (["{fake}"], "not an MCAP file"),
         (["{empty}"], "no recording or report"),
         (["{camp}", "--chamber", "7"], "no episode of"),
         (["{camp}", "--diameter", "0.51"], "no episode of"),
@@ -300,9 +301,11 @@ def test_bad_input_is_one_line_and_exit_2(
     needle: str,
 ) -> None:
     (tmp_path / "notes.txt").write_text("hello")
+    (tmp_path / "fake.mcap").write_text("hello")
     (tmp_path / "empty").mkdir()
     subst = {
         "txt": tmp_path / "notes.txt",
+        "fake": tmp_path / "fake.mcap",
         "empty": tmp_path / "empty",
         "camp": world["camp"],
         "catalog": world["catalog"],

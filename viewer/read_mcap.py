@@ -42,6 +42,8 @@ def read_recordings(paths: list[Path]) -> tuple[list[Episode], list[str]]:
             raise
         except Exception as err:  # the MCAP reader raises several kinds on a non-MCAP file
             raise InvalidInput(str(path), f"not a readable MCAP recording ({err})") from None
+        if not session.scan.is_mcap:
+            raise InvalidInput(str(path), f"{session.scan.problem}; give an MCAP recording")
         episodes, skipped = _episodes(session)
         if skipped:
             notes.append(f"{path.name}: {skipped} incomplete episode(s) not shown")
