@@ -1,6 +1,7 @@
 """`punctures view`: the saved .rrd verifies, and holds the source's values and times.
 
-Headless: only `--save` is exercised (no display, no network). The source side of each
+Headless: `--save` everywhere, and `--serve` once, on localhost ports, read back through
+the rerun CLI as a second viewer would (no display is needed). The source side of each
 comparison is read independently of the viewer (the recorder's session reader, pyarrow
 on the split, the report's own Parquet), so a mistake in the viewer's readers shows.
 """
@@ -336,3 +337,73 @@ def test_modes_are_exclusive_and_spawn_needs_a_display(
     assert code == 2 and "--save FILE.rrd" in err
     code, _, err = run_cli(["view", str(world["camp"]), "--save", str(tmp_path / "a.txt")], capsys)
     assert code == 2 and ".rrd" in err
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a live stream has none yet
+def test_serve_streams_the_same_view_and_hosts_the_web_viewer(
+    world: dict[str, Path], tmp_path: Path
+) -> None:
+    import signal
+    import time
+    import urllib.request
+
+    saved = tmp_path / "saved.rrd"
+    assert _cli(["view", str(world["camp"]), "--limit", "2", "--save", str(saved)]) == 0
+    web, grpc, own = _free_port(), _free_port(), _free_port()
+    env = {**os.environ, "RERUN_ANALYTICS": "off"}
+    cmd = [sys.executable, "-m", "punctures.cli.main", "view", str(world["camp"]), "--limit", "2"]
+    server = subprocess.Popen(
+        [*cmd, "--serve", "--web-port", str(web), "--grpc-port", str(grpc)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    got = tmp_path / "got.rrd"
+    client = None
+    try:
+        first = server.stdout.readline()
+        assert first.startswith(f"web viewer: http://localhost:{web}/"), first
+        url = f"rerun+http://127.0.0.1:{grpc}/proxy"
+        assert url in first
+        with urllib.request.urlopen(f"http://localhost:{web}/", timeout=10) as page:
+            assert page.status == 200
+        client = subprocess.Popen(
+            [rerun_binary(), url, "--save", str(got), "--port", str(own)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+        want = read_rrd(saved)
+        key = next(k for k in want if k.endswith("/imu/accel/x"))
+        deadline = time.monotonic() + 60
+        data: dict = {}
+        while time.monotonic() < deadline:
+            time.sleep(1)
+            try:
+                data = read_rrd(got)
+            except Exception:  # still being written
+                continue
+            if key in data and len(data[key].scalars()) == len(want[key].scalars()):
+                break
+        assert set(want) <= set(data)
+        np.testing.assert_array_equal(data[key].scalars(), want[key].scalars())
+    finally:
+        if client is not None:
+            client.kill()
+            client.wait(10)
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            raise
+    assert server.returncode in (0, 130), server.stderr.read()
