@@ -335,9 +335,25 @@ class VerifyResult:
         return {"dataset": self.ref, "ok": self.ok, "problems": self.problems}
 
 
-def verify_entry(catalog: Catalog, entry: DatasetEntry) -> VerifyResult:
-    """Re-hash every split of a version; name each file that changed or went missing."""
+def verify_entry(
+    catalog: Catalog, entry: DatasetEntry, sources: Path | None = None
+) -> VerifyResult:
+    """Re-hash every split of a version; name each file that changed or went missing.
+
+    With `sources`, also re-hash the recordings the version was built from, found as
+    `sources/<campaign folder>/<session file>` (or inside `sources` itself when it is that
+    campaign folder): the check that the recordings at hand are the ones it came from."""
     problems: list[str] = []
+    for src in entry.sources if sources is not None else ():
+        campaign_dir, _, session = src.file.rpartition("/")
+        candidates = [sources / src.file]
+        if sources.name == campaign_dir:
+            candidates.append(sources / session)
+        path = next((c for c in candidates if c.is_file()), None)
+        if path is None:
+            problems.append(f"source {src.file} is missing under {sources}")
+        elif sha256_file(path) != src.sha256:
+            problems.append(f"source {path} changed since the build (sha256 differs)")
     for split in entry.splits:
         path = catalog.split_path(entry, split)
         shown = split.path

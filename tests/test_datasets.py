@@ -209,6 +209,35 @@ def test_verify_names_a_changed_or_missing_file(built: Path, tmp_path: Path) -> 
     assert code == 1 and "test.parquet changed" in err and not (tmp_path / "pub").exists()
 
 
+def test_verify_sources_rehashes_the_recordings(
+    built: Path, recordings: Path, tmp_path: Path
+) -> None:
+    cat = str(built)
+    code, out, err = _cli(
+        ["datasets", "verify", "dataset2@1.0.0", "--catalog", cat, "--sources", str(recordings)]
+    )
+    assert code == 0 and "ok dataset2@1.0.0" in out, err
+    copy = tmp_path / "paper-dataset2"  # the campaign folder itself also works
+    shutil.copytree(recordings / "paper-dataset2", copy)
+    session = copy / "session-0001.mcap"
+    data = bytearray(session.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    session.write_bytes(bytes(data))
+    code, _, err = _cli(
+        ["datasets", "verify", "dataset2@1.0.0", "--catalog", cat, "--sources", str(copy)]
+    )
+    assert code == 1 and "session-0001.mcap changed since the build" in err
+    code, _, err = _cli(
+        ["datasets", "verify", "dataset2@1.0.0", "--catalog", cat, "--sources", str(tmp_path)]
+    )
+    assert code == 1 and "changed since the build" in err  # tmp_path/paper-dataset2/...
+    session.unlink()
+    code, _, err = _cli(
+        ["datasets", "verify", "dataset2@1.0.0", "--catalog", cat, "--sources", str(copy)]
+    )
+    assert code == 1 and "is missing under" in err
+
+
 def test_published_folder_loads_with_hf_datasets_and_duckdb(
     built: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

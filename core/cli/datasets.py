@@ -12,7 +12,7 @@ from pathlib import Path
 import typer
 
 from punctures.cli.options import echo_json
-from punctures.errors import EXIT_DAMAGED
+from punctures.errors import EXIT_DAMAGED, InvalidInput
 
 app = typer.Typer(
     help="Turn recordings into versioned Parquet datasets, check and publish them.",
@@ -118,14 +118,21 @@ def show(
 def verify(
     ref: str = typer.Argument(None, metavar="[NAME@VERSION]", help="One version (default: all)."),
     catalog: Path = CATALOG,
+    sources: Path = typer.Option(
+        None,
+        "--sources",
+        help="Also re-hash the source recordings, found in this folder of campaign folders.",
+    ),
     json: bool = JSON,
 ) -> None:
     """Re-hash the split files; name every file that changed or went missing (exit 1)."""
     from punctures.datasets.catalog import load_catalog, verify_entry
 
+    if sources is not None and not sources.is_dir():
+        raise InvalidInput("--sources", f"{sources} is not a folder; give the recordings' folder")
     cat = load_catalog(_catalog_path(catalog))
     entries = [cat.get(ref)] if ref else cat.entries
-    results = [verify_entry(cat, e) for e in entries]
+    results = [verify_entry(cat, e, sources) for e in entries]
     if json:
         echo_json({"ok": all(r.ok for r in results), "datasets": [r.to_dict() for r in results]})
     else:
