@@ -173,3 +173,32 @@ def test_unplugged_port_is_a_clear_error(emulator: Emulator) -> None:
         emulator.stop()
         with pytest.raises(RigLost, match=r"port went away|silent"):
             rig.run(SHORT, 1)
+
+
+def test_a_lost_reply_is_retried_and_the_command_runs_once(emulator: Emulator) -> None:
+    cable = FaultyCable(emulator.port)
+    eaten: list[int] = []
+
+    def eat_first_episode_ack(frame: codec.Frame, raw: bytes) -> bytes:
+        if frame.type == codec.TLM_ACK and not eaten:
+            cmd, seq = codec.decode_ack(frame.body)
+            if cmd == codec.CMD_EPISODE:
+                eaten.append(seq)
+                return b""  # the reply vanishes on the wire
+        return raw
+
+    try:
+        with open_rig(cable.spec) as rig:
+            rig.pre_inflate()
+            cable.damage = eat_first_episode_ack
+            s = rig.run(SHORT, 2)
+            cable.damage = None
+            after = rig.run(SHORT, 2)
+            counters = rig.counters
+    finally:
+        cable.close()
+    assert len(eaten) == 1 and counters["retried_commands"] == 1
+    # the episode command reached the device twice under one seq, and ran once
+    assert cable.episodes[0] == cable.episodes[1] and len(cable.episodes) == 3
+    assert len(s.valves) == 4 and len(after.valves) == 4
+    assert len(s.imu) + rig.quality(s).imu_dropped == round(SHORT.duration_ms)

@@ -56,6 +56,7 @@ from punctures.recorder.streams import (
 
 HEARTBEAT_PERIOD_S = 0.1
 REPLY_TIMEOUT_S = 1.0
+COMMAND_RETRIES = 2  # a command whose reply is lost is sent again, under the same seq
 SAMPLES_TIMEOUT_S = 10.0  # after the window's end; the device is checked alive meanwhile
 INCIDENT_PAD_US = 20_000  # a link incident this close to a window touches it
 G0 = 9.80665
@@ -125,6 +126,7 @@ class _Link:
     heartbeats: dict[int, int] = field(default_factory=dict)  # command seq -> host ns sent
     rx_ns: int = 0  # host time of the read being filed
     lost_frames: int = 0
+    retried_commands: int = 0  # commands sent again after their reply was lost
     device_us: int = 0  # latest 64-bit device time seen
     last_rx: float = 0.0
     status: tuple[int, ...] | None = None
@@ -344,6 +346,7 @@ class SerialRig(Rig):
                 "frames": self._link.parser.frames,
                 "bad_frames": self._link.parser.bad_frames,
                 "lost_frames": self._link.lost_frames,
+                "retried_commands": self._link.retried_commands,
             }
 
     @property
@@ -356,10 +359,13 @@ class SerialRig(Rig):
         with self._link.lock:
             return self._link.status
 
-    def _send(self, msg_type: int, body: bytes) -> int:
+    def _send(self, msg_type: int, body: bytes, seq: int | None = None) -> int:
+        """Send a command under the next seq, or again under `seq` (a retry: the firmware
+        answers a repeated seq with its kept reply and does not run the command twice)."""
         with self._send_lock:
-            self._seq = (self._seq + 1) & 0xFFFF
-            seq = self._seq
+            if seq is None:
+                self._seq = (self._seq + 1) & 0xFFFF
+                seq = self._seq
             try:
                 self._port.write(codec.encode_frame(msg_type, seq, body))
             except (serial.SerialException, OSError) as err:
@@ -381,6 +387,7 @@ class SerialRig(Rig):
         """
         seq = self._send(msg_type, body)
         deadline = time.monotonic() + timeout
+        retries = 0
         while True:
             with self._link.lock:
                 reply = self._link.replies.pop(seq, None)
@@ -390,6 +397,14 @@ class SerialRig(Rig):
             now = time.monotonic()
             if now > deadline and not (now < deadline + 4 * timeout and self._unread()):
                 quiet = time.monotonic() - self._link.last_rx
+                if quiet <= timeout and retries < COMMAND_RETRIES and msg_type != codec.CMD_HELLO:
+                    # the device talks but our reply is missing: a damaged frame ate it
+                    retries += 1
+                    with self._link.lock:
+                        self._link.retried_commands += 1
+                    self._send(msg_type, body, seq)
+                    deadline = time.monotonic() + timeout
+                    continue
                 state = (
                     f"the device has been silent for {quiet:.1f} s"
                     if quiet > timeout

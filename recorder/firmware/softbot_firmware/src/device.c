@@ -38,6 +38,20 @@ static uint32_t pressure_seq;
 static uint32_t force_seq;
 static uint64_t now_us;
 static uint64_t next_status_us;
+
+/* The reply to the last command, kept so that a command the host sends again with the
+ * same seq (because the reply was lost on the wire) is answered again, not run twice:
+ * a repeated valve pulse must not become a second pulse. Heartbeats and hellos are
+ * answered every time (they change nothing twice); a hello starts a new host session,
+ * whose seqs may repeat the last one's, so it forgets the kept reply. */
+#define REPLY_MAX 40
+static uint8_t capture_reply;
+static uint8_t have_last_cmd;
+static uint8_t last_cmd_type;
+static uint16_t last_cmd_seq;
+static uint8_t last_reply_type;
+static uint8_t last_reply_len;
+static uint8_t last_reply[REPLY_MAX];
 static uint8_t rx_buf[FRAME_MAX_ENCODED];
 static uint16_t rx_len;
 static uint8_t rx_overflow;
@@ -48,6 +62,14 @@ static void send_frame(uint8_t type, const uint8_t *body, uint8_t len, uint8_t e
     uint16_t n = frame_build(type, tx_seq, body, len, out);
     if (n == 0) {
         return;
+    }
+    if (capture_reply && (type == TLM_ACK || type == TLM_NACK) && len <= REPLY_MAX) {
+        last_reply_type = type;
+        last_reply_len = len;
+        for (uint8_t i = 0; i < len; i++) {
+            last_reply[i] = body[i];
+        }
+        capture_reply = 0;
     }
     if (!essential && hal_serial_space() < n) {
         tx_dropped++; /* the sample's seq still advances: the host sees the gap */
@@ -333,22 +355,43 @@ static void cmd_preinflate(uint16_t seq, const uint8_t *b, uint8_t len)
     reply_ack(CMD_PREINFLATE, seq);
 }
 
+static void dispatch(uint8_t type, uint16_t seq, const uint8_t *b, uint8_t len);
+
 static void handle_frame(const uint8_t *p, uint16_t n)
 {
     uint8_t type = p[0];
     uint16_t seq = get_u16(p + 1);
     const uint8_t *b = p + FRAME_HEADER;
     uint8_t len = (uint8_t)(n - FRAME_HEADER);
-    if (type == CMD_HELLO) {
-        cmd_hello(seq, b, len);
-        return;
-    }
     if (type == CMD_HEARTBEAT) {
         uint8_t r[10];
         safety_heartbeat(&guard, now_us);
         put_u16(r, seq);
         put_u64(r + 2, now_us);
         send_frame(TLM_HEARTBEAT, r, 10, 1);
+        return;
+    }
+    if (type == CMD_HELLO) {
+        have_last_cmd = 0;
+        dispatch(type, seq, b, len);
+        return;
+    }
+    if (have_last_cmd && type == last_cmd_type && seq == last_cmd_seq) {
+        send_frame(last_reply_type, last_reply, last_reply_len, 1);
+        return;
+    }
+    capture_reply = 1;
+    dispatch(type, seq, b, len);
+    have_last_cmd = !capture_reply; /* a reply was kept */
+    capture_reply = 0;
+    last_cmd_type = type;
+    last_cmd_seq = seq;
+}
+
+static void dispatch(uint8_t type, uint16_t seq, const uint8_t *b, uint8_t len)
+{
+    if (type == CMD_HELLO) {
+        cmd_hello(seq, b, len);
         return;
     }
     if (type == CMD_ALL_OFF) {
