@@ -113,13 +113,14 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario(
             "two-punctures",
             {4: 2.0, 6: 1.06},
-            "the paper's case: chambers 4 (2.00 mm) and 6 (1.06 mm, alpha ~0.8)",
+            "the paper's case: chambers 4 (2.00 mm) and 6 (1.06 mm, alpha ~0.66)",
         ),
         Scenario(
             "minor",
-            {2: 0.3},
-            "a minor puncture: chamber 2, 0.30 mm (alpha ~0.05); the regulator holds its "
-            "pressure, the force barely moves, so a routine diagnosis at 6 s finds and keeps it",
+            {2: 0.51},
+            "a minor puncture: chamber 2, 0.51 mm, the smallest the paper tried (alpha ~0); "
+            "the regulator holds its pressure, the force barely moves, so a routine diagnosis "
+            "at 6 s finds and keeps it",
             routine_check_s=6.0,
         ),
         Scenario(

@@ -11,6 +11,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from punctures import __version__
 from punctures.pipeline import figures
 from punctures.pipeline.evaluation import DetectionResult, SeverityResult
@@ -45,6 +47,7 @@ class Evaluation:
     severity: SeverityResult | None = None
     datasets: dict[str, str] = field(default_factory=dict)  # role -> name@version:split
     simulated: bool = True
+    caveat: str = ""  # said under the title, e.g. that a quick run is a smoke test
 
     def find(self, key: str, dataset: str, rule: str) -> DetectionResult | None:
         for r in self.detection:
@@ -173,6 +176,23 @@ def _table(header: tuple[str, ...], rows: list[tuple]) -> list[str]:
     return lines
 
 
+def _counts(ev: Evaluation, dataset: str) -> str:
+    """' (413 episodes: 203 working, 210 punctured)' for a detection dataset, else ''."""
+    r = next((r for r in ev.detection if r.dataset == dataset), None)
+    if r is None:
+        sev = ev.severity
+        n = (
+            len(sev.alpha)
+            if sev is not None and sev.dataset in (dataset, ev.datasets[dataset])
+            else 0
+        )
+        return f" ({n} episodes)" if n else ""
+    punctured = int(np.sum(r.labels))
+    return (
+        f" ({len(r.labels)} episodes: {len(r.labels) - punctured} working, {punctured} punctured)"
+    )
+
+
 def write_report(ev: Evaluation, out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     figs = out / "figures"
@@ -180,8 +200,15 @@ def write_report(ev: Evaluation, out: Path) -> Path:
     lines = ["# Puncture detection: this run beside the paper", ""]
     if ev.simulated:
         lines += [SIMULATED_NOTE, ""]
+    if ev.caveat:
+        lines += [f"**{ev.caveat}**", ""]
     lines += _table(
-        ("result", "paper", "this run, paper's threshold rule", "this run, deployable threshold"),
+        (
+            "result",
+            "paper",
+            "this run, paper's rule (OCSVM, IF: own boundary)",
+            "this run, deployable threshold",
+        ),
         side_by_side(ev),
     )
     lines += [
@@ -192,7 +219,7 @@ def write_report(ev: Evaluation, out: Path) -> Path:
         f"{ev.models.config.quantile:g} quantile of out-of-fold scores of working training episodes).",
         "",
         "Datasets: "
-        + ", ".join(f"{k} = `{v}`" for k, v in ev.datasets.items())
+        + ", ".join(f"{k} = `{v}`{_counts(ev, k)}" for k, v in ev.datasets.items())
         + f". Models trained on `{ev.models.dataset.get('ref', '?')}`, code {__version__}.",
         "",
         "## Every detector, both rules",

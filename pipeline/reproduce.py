@@ -108,6 +108,11 @@ def reproduce(
     start = time.perf_counter()
     refs = [f"{r}@{VERSION}" for r in RECIPES]
     evaluation = workflow.evaluate(models, refs, catalog, progress=progress)
+    if quick:
+        evaluation.caveat = (
+            "A quick run (`--quick`): every campaign is a tenth of the paper's, so these numbers "
+            "are a smoke test on a few episodes, not a reproduction; run without --quick for that."
+        )
     report = write_report(evaluation, out / "report")
     times["evaluate"] = time.perf_counter() - start
     return evaluation, report, times

@@ -7,12 +7,15 @@ takes, from its inflation valve opening, to come back to its initial pressure:
 - "back" means within `tolerance_kpa` of it (default 0.5 kPa, about six times the
   sensor's noise), searching from the pressure's peak after the pulse;
 - an intact chamber does not come back on its own: its t0 is capped at the opening of
-  the first deflation pulse (from then on the chamber is emptied on purpose), which
-  makes the cap the largest t0 and gives intact chambers alpha = 0.
+  the first deflation pulse (from then on the chamber is emptied on purpose).
 
-alpha = (log t_max - log t0) / (log t_max - log t_min), with t_max and t_min the largest
-and smallest per-diameter median t0 of the training split (the intact class and the
-2.00 mm class), clipped to [0, 1].
+alpha = (log t_max - log t0) / (log t_max - log t_min), clipped to [0, 1], with t_max and
+t_min the largest and smallest per-diameter median t0 of the *punctured* diameters of the
+training split, as the paper defines them ("the maximum and minimum values of t0 from
+different puncture sizes we tried"): the smallest puncture tried (0.51 mm) scores about 0,
+the largest (2.00 mm) 1, and an intact chamber, whose capped t0 is longer than any
+puncture's, 0 (the paper's convention). The scale so depends on the puncture sizes, not
+on the protocol's delay, which sets the cap.
 
 Model. A single-layer perceptron, alpha_hat = tanh(w . z + b) clipped to [0, 1], on the
 standardised top-20 features (t-test ranking, intact against punctured, on the training
@@ -75,14 +78,16 @@ class SeverityModel:
             float(d): float(np.median(t0[episodes.diameter_mm == d]))
             for d in np.unique(episodes.diameter_mm)
         }
-        if len(medians) < 2:
+        punctured = [m for d, m in medians.items() if d > 0]
+        if len(punctured) < 2 or max(punctured) <= min(punctured):
             raise InvalidInput(
                 "severity training split",
-                "needs at least two puncture diameters (intact counts as 0)",
+                "needs at least two puncture diameters with different return times t0",
             )
         self.t0_medians_ = medians
-        self.t_max_, self.t_min_ = max(medians.values()), min(medians.values())
+        self.t_max_, self.t_min_ = max(punctured), min(punctured)
         alpha = alpha_from_t0(t0, self.t_min_, self.t_max_)
+        alpha[episodes.diameter_mm == 0] = 0.0  # the paper's convention for no puncture
         self.selection_ = ttest_ranking(features, episodes.diameter_mm > 0, self.n_features)
         x = features[:, list(self.selection_.indices)]
         self.mean_ = x.mean(axis=0)

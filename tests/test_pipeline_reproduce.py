@@ -46,6 +46,9 @@ def quick(tmp_path_factory) -> Path:
 def test_quick_report_has_every_row_of_the_paper_table(quick):
     report = (quick / "report" / "report.md").read_text()
     assert "results of the simulator, not of a real actuator" in report
+    assert "A quick run (`--quick`)" in report  # never mistaken for a reproduction
+    test_rows = pq.read_metadata(next((quick / "dataset1").rglob("test.parquet"))).num_rows
+    assert f"dataset1 = `dataset1@1.0.0:test` ({test_rows} episodes:" in report
     table = [line for line in report.splitlines() if line.startswith("| ")]
     for row in PAPER_ROWS:
         assert any(line.startswith(f"| {row} |") for line in table), row
