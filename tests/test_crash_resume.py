@@ -146,7 +146,7 @@ def test_ctrl_c_finishes_the_episode_in_flight_and_closes_the_file(tmp_path) -> 
         text=True,
     )
     try:
-        _wait_for_open_episode(out / "session-0001.mcap", proc)
+        in_flight = _wait_for_open_episode(out / "session-0001.mcap", proc)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
@@ -157,4 +157,7 @@ def test_ctrl_c_finishes_the_episode_in_flight_and_closes_the_file(tmp_path) -> 
     s = read_session(out / "session-0001.mcap")
     assert s.scan.has_summary and s.scan.problem is None
     assert s.episodes and all(e.complete for e in s.episodes)
+    # the episode that was being recorded when Ctrl-C came was finished, not dropped
+    done = [e.episode_id for e in s.episodes]
+    assert in_flight in done and done == list(range(len(done)))
     assert rerun_check(out / "session-0001.mcap").returncode == 0

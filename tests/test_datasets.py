@@ -175,6 +175,24 @@ def test_rebuild_gives_identical_bytes_and_is_accepted(
     )
     assert code == 0 and "identical" in out
     assert other.read_bytes() == before
+    # a seeded, stratified 70/30 split comes out the same: same rows in each split, same bytes
+    code, _, err = _cli(
+        [
+            "datasets",
+            "build",
+            "severity",
+            "--from",
+            str(recordings / "paper-severity"),
+            "--version",
+            "1.0.0",
+            "--catalog",
+            str(other),
+        ]
+    )
+    assert code == 0, err
+    for split in ("train", "test"):
+        mine, theirs = _split(other, "severity", split), _split(built, "severity", split)
+        assert mine.read_bytes() == theirs.read_bytes(), split
 
 
 def test_verify_names_a_changed_or_missing_file(built: Path, tmp_path: Path) -> None:

@@ -58,7 +58,9 @@ def test_isolation_forest_scores_equal_scikit_learn(data):
     np.testing.assert_allclose(
         ours.decision_function(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
     )
-    assert len(ours.estimator_.estimators_) == 100  # the paper's 100 learners
+    assert len(ours.estimator_.estimators_) == 100
+    default = IsolationForestDetector(random_state=3).fit(normal)  # what training uses
+    assert len(default.estimator_.estimators_) == 100  # the paper's 100 learners
 
 
 def test_autoencoder_trains_to_the_same_weights_twice(data):
@@ -146,9 +148,19 @@ def test_severity_labels_and_perceptron():
     assert by_d[0.0] > by_d[0.51] > by_d[1.06] > by_d[2.0]
     cap = eps.valves[0].exhaust_open[0] - eps.valves[0].inlet_open[0]
     assert by_d[0.0] == pytest.approx(cap)
-    alpha = alpha_from_t0(t0, by_d[2.0], by_d[0.0])
-    assert np.all((alpha >= 0) & (alpha <= 1))
+    # the formula: log scale, 1 at t_min, 0 at t_max, 0.5 at their geometric mean, clipped
+    t_min, t_max = 0.02, 0.2
+    got = alpha_from_t0(np.array([t_min, t_max, np.sqrt(t_min * t_max), 0.01, 0.5]), t_min, t_max)
+    np.testing.assert_allclose(got, [1.0, 0.0, 0.5, 1.0, 0.0], atol=1e-12)
+    # the paper's scale: t_max and t_min from the punctured sizes tried, intact is 0
     model = SeverityModel(n_features=10).fit(paper_features(eps, TrainConfig()), eps)
+    assert model.t_max_ == pytest.approx(by_d[0.51]) and model.t_min_ == pytest.approx(by_d[2.0])
+    labels = model.labels(eps)
+    assert np.all(labels[eps.diameter_mm == 0] == 0)
+    assert np.median(labels[eps.diameter_mm == 0.51]) == pytest.approx(0.0, abs=0.05)
+    assert np.median(labels[eps.diameter_mm == 2.0]) == pytest.approx(1.0, abs=0.05)
+    mid = np.median(labels[eps.diameter_mm == 1.06])
+    expected = np.log(by_d[0.51] / by_d[1.06]) / np.log(by_d[0.51] / by_d[2.0])
+    assert mid == pytest.approx(expected, abs=0.05) and 0.2 < mid < 0.9
     pred = model.predict(paper_features(eps, TrainConfig()))
-    assert np.all((pred >= 0) & (pred <= 1))
-    assert np.mean((pred - model.labels(eps)) ** 2) < 0.01
+    assert np.mean((pred - labels) ** 2) < 0.01

@@ -25,24 +25,25 @@ def episodes():
     return from_streams(list(SimulatedRig(seed=4).run_many(requests)), "test")
 
 
-def _reference(x: np.ndarray, conv: FeatureConventions) -> list[float]:
-    """The ten features of one axis, computed independently with numpy and scipy."""
+AXES = ("ax", "ay", "az", "gx", "gy", "gz")  # the recorded order: accelerometer, then gyro
+
+
+def _reference(x: np.ndarray, conv: FeatureConventions) -> dict[str, float]:
+    """The ten features of one axis, by name, computed independently with numpy and scipy."""
     rms = np.sqrt(np.mean(x**2))
     peak = np.max(np.abs(x))
-    kurt = stats.kurtosis(x, fisher=conv.kurtosis == "fisher", bias=conv.bias)
-    skew = stats.skew(x, bias=conv.bias)
-    return [
-        np.mean(x),
-        np.std(x, ddof=conv.std_ddof),
-        rms,
-        rms / np.mean(np.abs(x)),
-        kurt,
-        skew,
-        peak / rms,
-        peak / np.mean(np.abs(x)),
-        peak / np.mean(np.sqrt(np.abs(x))) ** 2,
-        peak,
-    ]
+    return {
+        "mean": np.mean(x),
+        "std": np.std(x, ddof=conv.std_ddof),
+        "rms": rms,
+        "shape_factor": rms / np.mean(np.abs(x)),
+        "kurtosis": stats.kurtosis(x, fisher=conv.kurtosis == "fisher", bias=conv.bias),
+        "skewness": stats.skew(x, bias=conv.bias),
+        "crest_factor": peak / rms,
+        "impulse_factor": peak / np.mean(np.abs(x)),
+        "clearance_factor": peak / np.mean(np.sqrt(np.abs(x))) ** 2,
+        "peak": peak,
+    }
 
 
 @pytest.mark.parametrize(
@@ -60,7 +61,13 @@ def test_features_equal_an_independent_computation(episodes, conv):
     assert got.shape == (len(episodes), 60) and len(FEATURE_NAMES) == 60
     for i in range(len(episodes)):
         x = seg[i][:, mask[i]]
-        want = np.concatenate([_reference(x[a], conv) for a in range(6)])
+        by_name = {
+            f"{axis}_{name}": value
+            for a, axis in enumerate(AXES)
+            for name, value in _reference(x[a], conv).items()
+        }
+        assert sorted(by_name) == sorted(FEATURE_NAMES)
+        want = np.array([by_name[n] for n in FEATURE_NAMES])  # each column under its name
         np.testing.assert_allclose(got[i], want, rtol=1e-9, atol=0)
 
 
@@ -74,9 +81,9 @@ def test_ragged_segments_use_only_their_own_samples():
     mask[0], mask[1, :200] = True, True
     got = extract(seg, mask)
     conv = FeatureConventions()
-    np.testing.assert_allclose(
-        got[1], np.concatenate([_reference(b[:, k], conv) for k in range(6)]), rtol=1e-9
-    )
+    for row, x in ((0, a), (1, b)):  # the full row and the short one, each its own samples
+        want = [v for k in range(6) for v in _reference(x[:, k], conv).values()]
+        np.testing.assert_allclose(got[row], want, rtol=1e-9)
 
 
 def test_segments_come_from_the_recorded_valve_events(episodes):

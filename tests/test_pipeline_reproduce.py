@@ -87,6 +87,47 @@ def test_episode_scores_cover_every_test_episode(quick):
     assert len(severity["alpha"]) == len(severity["predicted"]) > 0
 
 
+def test_reported_metrics_and_the_paper_rule_recomputed_from_the_scores(quick):
+    """Every metrics.json row, recomputed here from the per-episode scores with plain
+    numpy: the paper's rule is thresh x the mean score of the test batch (0.4; 1.6 for
+    Dataset 3), punctured is the positive class."""
+    scores = pq.read_table(quick / "report" / EPISODE_SCORES).to_pandas()
+    metrics = json.loads((quick / "report" / "metrics.json").read_text())
+    thresh = {
+        "paper": {"dataset1": 0.4, "dataset2": 0.4, "dataset3": 1.6},
+        "paper-0.4": {"dataset3": 0.4},
+    }
+    checked_batch_rule = 0
+    for m in metrics["detection"]:
+        rows = scores[
+            (scores.detector == m["detector"])
+            & (scores.dataset == m["dataset"])
+            & (scores.rule == m["rule"])
+        ]
+        assert len(rows) == m["episodes"] > 0
+        y = rows.is_punctured.to_numpy()
+        s, t = rows.score.to_numpy(), rows.threshold.to_numpy()
+        p = s >= t
+        assert np.array_equal(p, rows.predicted_punctured.to_numpy())
+        if m["detector"].startswith("autoencoder") and m["rule"] in thresh:
+            factor = thresh[m["rule"]][m["dataset"]]
+            assert np.allclose(t, factor * s.mean(), rtol=1e-12)
+            checked_batch_rule += 1
+        tp, fp = int(np.sum(p & y)), int(np.sum(p & ~y))
+        fn, tn = int(np.sum(~p & y)), int(np.sum(~p & ~y))
+        assert m["confusion"] == {"tn": tn, "fp": fp, "fn": fn, "tp": tp}
+        assert m["accuracy"] == pytest.approx((tp + tn) / len(y))
+        assert m["precision"] == pytest.approx(tp / (tp + fp) if tp + fp else 0.0)
+        assert m["recall"] == pytest.approx(tp / (tp + fn) if tp + fn else 0.0)
+    assert checked_batch_rule == 2 * 4  # two autoencoders x (D1, D2, D3 at 1.6, D3 at 0.4)
+    ae_d1 = next(
+        m
+        for m in metrics["detection"]
+        if (m["detector"], m["dataset"], m["rule"]) == ("autoencoder/ttest", "dataset1", "paper")
+    )
+    assert ae_d1["accuracy"] > 0.85  # the seed-0 quick run: a floor, not the paper's number
+
+
 def test_saved_models_load_without_pickle_and_score_the_same(quick, tmp_path):
     models = load_models(quick / "models")
     card = json.loads((quick / "models" / "autoencoder__ttest.json").read_text())

@@ -186,9 +186,15 @@ def test_counts_are_int16_at_the_configured_full_scale(ideal_imu_params):
 
 
 def test_saturation_clips_at_int16_limits(ideal_imu_params):
-    rig = SimulatedRig(seed=2, params=ideal_imu_params, imu=ImuConfig(gyro_full_scale_dps=250))
-    stream = rig.run(Protocol(name="hard", inflate_ms=200.0), 1)  # a long pulse: a hard kick
-    assert stream.imu.gyro_counts.max() <= 32767 and stream.imu.gyro_counts.min() >= -32768
+    # Four times Earth's gravity at rest: the z axis reads ~4 g at the +-2 g full scale,
+    # which the MPU-6050 pins at +32767 (a wrap-around would turn it negative).
+    mech = dataclasses.replace(ideal_imu_params.mechanics, gravity=4 * 9.80665)
+    rig = SimulatedRig(seed=2, params=dataclasses.replace(ideal_imu_params, mechanics=mech))
+    stream = rig.run(Protocol(name="rest", baseline_ms=300.0), 1)
+    az = stream.imu.accel_counts[:250, 2]
+    assert np.all(az == 32767)
+    ax = stream.imu.accel_counts[:250, 0]  # the other axes stay in range and unclipped
+    assert ax.min() > 0 and ax.max() < 32767
 
 
 def test_time_step_is_converged(raw_physics):

@@ -100,8 +100,10 @@ def test_pressure_counts_convert_to_kpa():
     stream = SimulatedRig(seed=0).run(SEVERITY, 3)
     kpa = stream.pressure.kpa
     assert stream.pressure.counts.dtype == np.uint16
-    # Pre-inflated chambers read the nominal 20 kPa (+-0.6 kPa episode spread, 4 sigma).
-    assert np.median(kpa[:50]) == pytest.approx(20.0, abs=2.5)
+    # Every pre-inflated chamber reads the nominal 20 kPa: +-0.7 kPa spread of the
+    # regulated level between chambers and episodes (seen over 6 seeds x 3 chambers) plus
+    # the sensor's ~0.05 kPa step; a missing sensor offset (+2.2 kPa) falls outside.
+    np.testing.assert_allclose(np.median(kpa[:50], axis=0), 20.0, atol=1.0)
 
 
 def test_description_names_sensors_and_version():

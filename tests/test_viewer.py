@@ -158,13 +158,17 @@ def test_recording_view_holds_the_mcap_samples_and_times(
     imu = decode_channel(s.channel(fmt.TOPIC_IMU), msg.IMU)
     v_t = s.channel(fmt.TOPIC_VALVES).log_time
     v = decode_channel(s.channel(fmt.TOPIC_VALVES), msg.VALVE)
+    p_t = s.channel(fmt.TOPIC_PRESSURE).log_time
+    p = decode_channel(s.channel(fmt.TOPIC_PRESSURE), msg.pressure_layout(7))
+    f_t = s.channel(fmt.TOPIC_FORCE).log_time
+    f = decode_channel(s.channel(fmt.TOPIC_FORCE), msg.FORCE)
     assert len(s.episodes) == 9
     saw_pressure = saw_force = False
     for er in s.episodes:
         lab = er.labels
         key = f"{lab['campaign']}/{session_path.stem}/{er.episode_id}"
         m = (imu_t >= lab["start_ns"]) & (imu_t <= lab["end_ns"])
-        for i, axis in enumerate("xyz"):
+        for axis in "xyz":
             ent = data[vp.accel(key, axis)]
             np.testing.assert_array_equal(ent.time(vp.RIG_TIME), imu_t[m])
             np.testing.assert_array_equal(ent.time(vp.EPISODE_TIME), imu_t[m] - lab["start_ns"])
@@ -175,7 +179,6 @@ def test_recording_view_holds_the_mcap_samples_and_times(
             np.testing.assert_array_equal(
                 ent.scalars(), imu[f"gyro_{axis}"][m] * imu["gyro_scale"][m]
             )
-            assert i == "xyz".index(axis)
         mv = (v_t >= lab["start_ns"]) & (v_t <= lab["end_ns"])
         assert mv.sum() > 0
         for enum, kind in ((1, "inlet"), (2, "exhaust")):
@@ -194,8 +197,25 @@ def test_recording_view_holds_the_mcap_samples_and_times(
             f"| block_name | {lab['block_name']} |",
         ):
             assert want in text
-        saw_pressure |= vp.pressure(key, 1) in data
-        saw_force |= vp.tip_force(key) in data
+        # pressure and force in physical units: (counts - offset) x scale, as
+        # docs/recording-format.md defines them
+        mp = (p_t >= lab["start_ns"]) & (p_t <= lab["end_ns"])
+        if vp.pressure(key, 1) in data:
+            saw_pressure = True
+            for c in range(7):
+                ent = data[vp.pressure(key, c + 1)]
+                np.testing.assert_array_equal(ent.time(vp.RIG_TIME), p_t[mp])
+                kpa = (p["counts"][mp, c].astype(float) - p["offset_counts"][mp]) * p["scale_kpa"][
+                    mp
+                ]
+                np.testing.assert_allclose(ent.scalars(), kpa, rtol=1e-12)
+        mf = (f_t >= lab["start_ns"]) & (f_t <= lab["end_ns"])
+        if vp.tip_force(key) in data:
+            saw_force = True
+            ent = data[vp.tip_force(key)]
+            np.testing.assert_array_equal(ent.time(vp.RIG_TIME), f_t[mf])
+            newton = (f["counts"][mf].astype(float) - f["offset_counts"][mf]) * f["scale_n"][mf]
+            np.testing.assert_allclose(ent.scalars(), newton, rtol=1e-12)
     assert saw_pressure and saw_force  # severity protocol records pressure; contact gives force
 
 
