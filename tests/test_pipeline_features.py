@@ -9,9 +9,9 @@ from scipy import signal, stats
 from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.features import FEATURE_NAMES, FeatureConventions, extract
-from punctures.pipeline.response import response_ratios
+from punctures.pipeline.response import RESPONSE_FEATURE_NAMES, response_ratios
 from punctures.pipeline.selection import ttest_ranking, working_only_selection
-from punctures.pipeline.signals import Preparation, segments
+from punctures.pipeline.signals import Preparation, lowpass, segments
 from punctures.recorder.conditions import Condition
 from punctures.recorder.protocols import LOCALISATION, SEVERITY
 from punctures.recorder.rig import EpisodeRequest
@@ -142,3 +142,27 @@ def test_response_ratios_separate_punctured_from_working():
     r = response_ratios(eps, Preparation())
     # deflating an empty chamber barely moves the tip: orders of magnitude less energy
     assert r[1, 0] < r[0, 0] - 0.7
+    # each column is its documented quantity: log10 of the deflation / inflation energy of
+    # the filtered gyroscope (column 0) and accelerometer (column 1) over 0.2 s
+    filtered = lowpass(eps, Preparation())
+    assert RESPONSE_FEATURE_NAMES == ("gyro_deflation_ratio_log10", "accel_deflation_ratio_log10")
+    for i in range(len(eps)):
+        t, x, v = eps.t_s[i], filtered[i], eps.valves[i]
+        d = x - x[:, t < v.inlet_open[0]].mean(axis=1, keepdims=True)
+        win_in = (t >= v.inlet_open[0]) & (t < v.inlet_open[0] + 0.2)
+        win_out = (t >= v.exhaust_open[0]) & (t < v.exhaust_open[0] + 0.2)
+        for col, axes in ((0, slice(3, 6)), (1, slice(0, 3))):
+            want = np.log10(np.sum(d[axes, win_out] ** 2) / np.sum(d[axes, win_in] ** 2))
+            assert r[i, col] == pytest.approx(want, rel=1e-12)
+
+
+def test_working_only_selection_ranks_by_consistency_and_drops_near_copies():
+    rng = np.random.default_rng(1)
+    steady = 10.0 + 0.1 * rng.normal(size=200)  # |median| / MAD about 100
+    loose = 1.0 + 1.0 * rng.normal(size=200)  # about 1
+    copy = 2.0 * steady + 1e-4 * rng.normal(size=200)  # as consistent, but a near-copy
+    middle = 5.0 + 0.5 * rng.normal(size=200)  # about 10
+    x = np.column_stack([loose, steady, copy, middle])
+    sel = working_only_selection(x, k=3, max_corr=0.95)
+    assert sel.indices[:2] in ((1, 3), (2, 3))  # the most consistent first, its copy dropped
+    assert sel.indices[-1] == 0 and list(sel.scores) == sorted(sel.scores, reverse=True)
