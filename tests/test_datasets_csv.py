@@ -145,14 +145,15 @@ def test_layout_a_one_file_per_episode(tmp_path: Path) -> None:
     assert rows == [(2, "punctured", 3, 800, 800, "import"), (2, "working", 3, 800, 800, "import"),
                     (5, "punctured", 3, 800, 800, "import"), (5, "working", 3, 800, 800, "import")]  # fmt: skip
     # values round-trip in SI units: g -> m/s^2, deg/s -> rad/s; window starts 100 ms before the nominal inflation
-    t0, ax, gz = duckdb.sql(
-        f"SELECT window_start_s, accel_x, gyro_z FROM '{split}' WHERE chamber = 2 AND label = 'working' AND repetition = 1"
+    t0, *axes = duckdb.sql(
+        f"SELECT window_start_s, accel_x, accel_y, accel_z, gyro_x, gyro_y, gyro_z FROM '{split}' WHERE chamber = 2 AND label = 'working' AND repetition = 1"
     ).fetchall()[0]
     sig = truth["chamber2/working/trial00.csv"]
     i0 = round(t0 * RATE_A)
     assert abs(t0 - 0.1) < 1e-6
-    np.testing.assert_allclose(ax, sig[i0 : i0 + 800, 0] * 9.80665, atol=2e-5)
-    np.testing.assert_allclose(gz, np.deg2rad(sig[i0 : i0 + 800, 5]), atol=2e-6)
+    for k in range(3):  # every axis, each in SI units
+        np.testing.assert_allclose(axes[k], sig[i0 : i0 + 800, k] * 9.80665, atol=2e-5)
+        np.testing.assert_allclose(axes[3 + k], np.deg2rad(sig[i0 : i0 + 800, 3 + k]), atol=2e-6)
 
 
 def test_layout_b_episodes_in_one_file_and_valve_columns(tmp_path: Path) -> None:
