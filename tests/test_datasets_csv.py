@@ -192,6 +192,15 @@ def test_layout_b_episodes_in_one_file_and_valve_columns(tmp_path: Path) -> None
         False,
     ]
     np.testing.assert_allclose(rows[0][6], [0.2, 0.22, 0.72, 0.74], atol=1e-9)
+    # no unit given: the documented defaults, m/s^2 and rad/s, so values pass unchanged
+    for trial in range(4):
+        t0, *axes = duckdb.sql(
+            f"SELECT window_start_s, accel_x, accel_y, accel_z, gyro_x, gyro_y, gyro_z FROM '{split}' WHERE repetition = {trial // 2 + 1} AND label = '{('working', 'punctured')[trial % 2]}'"
+        ).fetchall()[0]
+        sig = _signal(620, RATE_B, 900 + trial)
+        i0 = round(t0 * RATE_B)
+        for k in range(6):
+            np.testing.assert_allclose(axes[k], sig[i0 : i0 + 400, k], atol=1e-5)
 
 
 def test_mixed_sample_rates_are_refused(tmp_path: Path) -> None:

@@ -64,8 +64,12 @@ def _layout(folder: Path) -> dict:
         for e in s.episodes:
             assert e.complete, e.problems
             out["episodes"].append({k: e.labels[k] for k in LABELS})
+            counts = {k: e.end[k] for k in ("imu_samples", "pressure_samples", "force_samples")}
+            # IMU: one sample per ms of the protocol on both rigs; pressure and force present
+            # exactly where the protocol and the contact call for them
             out.setdefault("counts", []).append(
-                {k: e.end[k] > 0 for k in ("imu_samples", "pressure_samples", "force_samples")}
+                {"imu": counts["imu_samples"]}
+                | {k: counts[k] > 0 for k in ("pressure_samples", "force_samples")}
             )
     return out
 
@@ -95,6 +99,8 @@ def test_campaign_over_the_pseudo_terminal(
     assert ser["metadata"] == sim["metadata"] and ser["attachments"] == sim["attachments"]
     assert ser["episodes"] == sim["episodes"]
     assert ser["counts"] == sim["counts"]  # IMU always, pressure (severity), force (contact)
+    # baseline, inflation, delay, four deflations 100 ms apart, tail: one sample per ms
+    assert [c["imu"] for c in ser["counts"]] == [100 + 20 + 300 + (3 * 100 + 20) + 200] * 3
     # the serial episodes say what the link did: checked, nothing wrong
     for f in serial_out.glob("session-*.mcap"):
         for e in read_session(f).episodes:
