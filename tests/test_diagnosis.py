@@ -6,7 +6,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -21,6 +20,7 @@ from punctures.pipeline.training import TrainConfig, paper_features, train_detec
 from punctures.recorder.conditions import Condition
 from punctures.recorder.protocols import LOCALISATION, SEVERITY
 from punctures.recorder.rig import EpisodeRequest
+from punctures.recorder.session_reader import read_session
 from punctures.recorder.sim import SimulatedRig
 
 
@@ -59,12 +59,21 @@ def test_sweep_names_the_punctured_chambers_and_decides(models_dir, tmp_path, ca
     assert set(result.punctured) == {3, 5}
     by = {c.chamber: c for c in result.chambers}
     assert by[3].decision == "exclude" and by[3].severity > 0.9  # 2.00 mm: alpha ~1
-    assert by[5].decision == "keep" and by[5].severity < 0.3  # 0.30 mm: alpha ~0.05
-    assert all(c.score >= c.threshold for c in result.chambers if c.punctured)
+    assert by[5].decision == "keep" and by[5].severity < 0.3  # 0.30 mm: smaller than the smallest size tried, alpha 0
+    assert all((c.score >= c.threshold) == c.punctured for c in result.chambers)
     assert result.perturbation_s == pytest.approx(7 * 0.54)
     # recorded like any campaign: `recordings check` finds seven complete episodes
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "sweep"), "--json"], capsys)
     assert code == 0, out
+    report = json.loads(out)
+    assert report["campaign"]["complete"] == report["campaign"]["planned"] == 7
+    sweep = [
+        e
+        for f in sorted((tmp_path / "sweep").glob("session-*.mcap"))
+        for e in read_session(f).episodes
+    ]
+    assert [e.labels["chamber"] for e in sweep] == list(range(1, 8))
+    assert {e.labels["chamber"]: e.labels["puncture_diameter_mm"] for e in sweep}[3] == 2.0
 
 
 def test_cli_json_and_bad_models(models_dir, tmp_path, capsys):
@@ -98,4 +107,3 @@ def test_models_for_another_rig_are_refused_before_any_valve_moves(models_dir):
     with pytest.raises(InvalidInput, match="250 Hz"):
         diagnose(rig, models)
     assert rig.next_episode == 0 and not rig.valves_open
-    assert np.isfinite(models.detector("response-ratio").threshold)
