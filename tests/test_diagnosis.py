@@ -59,7 +59,7 @@ def test_sweep_names_the_punctured_chambers_and_decides(models_dir, tmp_path, ca
     assert set(result.punctured) == {3, 5}
     by = {c.chamber: c for c in result.chambers}
     assert by[3].decision == "exclude" and by[3].severity > 0.9  # 2.00 mm: alpha ~1
-    assert by[5].decision == "keep" and by[5].severity < 0.3  # 0.30 mm: smaller than the smallest size tried, alpha 0
+    assert by[5].decision == "keep" and by[5].severity < 0.3  # 0.30 mm: alpha 0
     assert all((c.score >= c.threshold) == c.punctured for c in result.chambers)
     assert result.perturbation_s == pytest.approx(7 * 0.54)
     # recorded like any campaign: `recordings check` finds seven complete episodes
