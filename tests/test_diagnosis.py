@@ -107,3 +107,29 @@ def test_models_for_another_rig_are_refused_before_any_valve_moves(models_dir):
     with pytest.raises(InvalidInput, match="250 Hz"):
         diagnose(rig, models)
     assert rig.next_episode == 0 and not rig.valves_open
+
+
+def test_sweep_over_the_serial_link_finds_the_emulated_puncture(models_dir, tmp_path, capsys):
+    """The real serial rig code and protocol, the firmware's host build behind a
+    pseudo-terminal; `--puncture` is the operator's declaration, which the emulator applies."""
+    from punctures.recorder.serial.emulator import Emulator
+
+    with Emulator(seed=0) as emu:
+        code, out, err = run_cli(
+            [
+                *("diagnose", "--rig", emu.spec, "--models", str(models_dir)),
+                *("--puncture", "3:2.0", "--json", "--out", str(tmp_path / "sweep")),
+            ],
+            capsys,
+        )
+        assert code == 0, err
+        assert sum(emu.valve_states().values()) == 0  # every valve closed afterwards
+    data = json.loads(out)
+    assert 3 in data["punctured"] and 3 in data["excluded"]
+    by = {c["chamber"]: c for c in data["chambers"]}
+    assert by[3]["severity"] > 0.9  # 2.00 mm, from the pressure the firmware streamed
+    sweep = [
+        e for f in sorted((tmp_path / "sweep").glob("*.mcap")) for e in read_session(f).episodes
+    ]
+    assert [e.labels["chamber"] for e in sweep] == list(range(1, 8))
+    assert all(e.labels["failed_chambers"] == [3] for e in sweep)  # the declared condition

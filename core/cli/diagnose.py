@@ -27,9 +27,12 @@ def diagnose(
         "auto", "--severity-source", help="auto (pressure when the rig has it), pressure or imu."
     ),
     puncture: list[str] = typer.Option(
-        [], "--puncture", help="CHAMBER:DIAMETER_MM on the simulated rig (repeatable)."
+        [],
+        "--puncture",
+        help="CHAMBER:DIAMETER_MM (repeatable): applied on the simulated rig and the serial "
+        "emulator; on a real rig, what the operator declares it has (the recorded sweep's labels).",
     ),
-    contact: bool = typer.Option(False, "--contact", help="Tip on the object (simulated rig)."),
+    contact: bool = typer.Option(False, "--contact", help="Tip on the object (as --puncture)."),
     out: Path | None = typer.Option(None, "--out", help="Record the sweep as a campaign here."),
     seed: int = typer.Option(0, "--seed", help="Simulated rig seed."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -39,8 +42,6 @@ def diagnose(
     from punctures.pipeline.model_store import load_models
 
     condition = condition_from_options(puncture, contact)
-    if rig != "sim" and (puncture or contact):
-        raise InvalidInput("--puncture", "only the simulated rig can be given a condition")
     model_set = load_models(models)
     with _open_rig(rig, seed) as r:
         r.apply_condition(condition)
