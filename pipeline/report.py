@@ -181,12 +181,8 @@ def _counts(ev: Evaluation, dataset: str) -> str:
     r = next((r for r in ev.detection if r.dataset == dataset), None)
     if r is None:
         sev = ev.severity
-        n = (
-            len(sev.alpha)
-            if sev is not None and sev.dataset in (dataset, ev.datasets[dataset])
-            else 0
-        )
-        return f" ({n} episodes)" if n else ""
+        hit = sev is not None and sev.dataset == ev.datasets[dataset]
+        return f" ({len(sev.alpha)} episodes)" if hit else ""
     punctured = int(np.sum(r.labels))
     return (
         f" ({len(r.labels)} episodes: {len(r.labels) - punctured} working, {punctured} punctured)"

@@ -86,8 +86,9 @@ class SeverityModel:
             )
         self.t0_medians_ = medians
         self.t_max_, self.t_min_ = max(punctured), min(punctured)
+        # Intact chambers get 0 (the paper's convention) from the formula itself: their t0
+        # is the cap, which no punctured median exceeds, so training and later labels agree.
         alpha = alpha_from_t0(t0, self.t_min_, self.t_max_)
-        alpha[episodes.diameter_mm == 0] = 0.0  # the paper's convention for no puncture
         self.selection_ = ttest_ranking(features, episodes.diameter_mm > 0, self.n_features)
         x = features[:, list(self.selection_.indices)]
         self.mean_ = x.mean(axis=0)

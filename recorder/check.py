@@ -300,10 +300,7 @@ def format_report(r: CheckReport) -> str:
     if c is not None:
         planned = "?" if c.planned is None else str(c.planned)
         lines.append(f"campaign: {c.complete} of {planned} planned episodes complete")
-        if (
-            c.missing
-            and c.missing[-1] - c.missing[0] + 1 == len(c.missing) == c.planned - c.missing[0]
-        ):
+        if c.missing and c.missing == list(range(c.missing[0], c.planned or 0)):  # the tail
             lines.append(
                 f"  not recorded yet: {len(c.missing)} (from episode {c.missing[0]}; resume with --resume)"
             )

@@ -397,7 +397,7 @@ class SerialRig(Rig):
             now = time.monotonic()
             if now > deadline and not (now < deadline + 4 * timeout and self._unread()):
                 quiet = time.monotonic() - self._link.last_rx
-                if quiet <= timeout and retries < COMMAND_RETRIES and msg_type != codec.CMD_HELLO:
+                if quiet <= timeout and retries < COMMAND_RETRIES:
                     # the device talks but our reply is missing: a damaged frame ate it
                     retries += 1
                     with self._link.lock:
