@@ -6,12 +6,23 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs/reproduce
 
-.PHONY: reproduce test bench lint format lock clean firmware avr-toolchain
+.PHONY: FORCE reproduce test bench lint format lock clean firmware avr-toolchain
 
-$(STAMP): pyproject.toml requirements.lock
+# The editable install is setuptools' strict mode: a link tree that mypy and editors follow.
+# A link tree lists files, so adding or removing a module re-links it: $(FILES) changes
+# only when the package's file list does.
+FILES := $(VENV)/.package-files
+
+$(FILES): FORCE
+	@mkdir -p $(VENV)
+	@find -L punctures -type f ! -path '*/__pycache__/*' | sort > $@.new
+	@cmp -s $@.new $@ && rm $@.new || mv $@.new $@
+
+$(STAMP): pyproject.toml requirements.lock $(FILES)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
+		-e . --config-settings editable_mode=strict
 	@touch $(STAMP)
 
 reproduce: $(STAMP)
@@ -22,10 +33,10 @@ test: $(STAMP) firmware
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest
 
-# The Arduino Mega 2560 build (recorder/firmware): prints flash and RAM use, fails over the
+# The Arduino Mega 2560 build (recorder/src/firmware): prints flash and RAM use, fails over the
 # atmega2560's limits. The toolchain is Debian's; installed here when missing.
 firmware: avr-toolchain
-	$(MAKE) --no-print-directory -C recorder/firmware avr
+	$(MAKE) --no-print-directory -C recorder/src/firmware avr
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 

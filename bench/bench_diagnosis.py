@@ -20,7 +20,7 @@ def main() -> bool:
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
     from test_diagnosis import train_small_models
 
-    from punctures.pipeline.diagnosis import diagnose_streams, run_sweep, sweep_protocol
+    from punctures.apps.diagnosis import diagnose_streams, run_sweep, sweep_protocol
     from punctures.pipeline.model_store import load_models
     from punctures.recorder.conditions import Condition
     from punctures.recorder.sim import SimulatedRig

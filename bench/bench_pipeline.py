@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from punctures.pipeline.diagnosis_core import score_episodes
+from punctures.apps.diagnosis_core import score_episodes
 from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.features import extract
 from punctures.pipeline.signals import Preparation, segments

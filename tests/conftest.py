@@ -19,11 +19,6 @@ from punctures.recorder.sim.engine import RawTraces
 from punctures.recorder.sim.params import ImuNoiseParams
 from punctures.recorder.sim.physics import BatchPhysics
 
-# `python -m pytest` from the checkout puts its root on sys.path, where the `datasets/`
-# folder (installed as `punctures.datasets`) would shadow Hugging Face `datasets`.
-_ROOT = Path(__file__).resolve().parent.parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT]
-
 
 @pytest.fixture(scope="session", autouse=True)
 def _rerun_analytics_off(tmp_path_factory):

@@ -11,8 +11,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import run_cli
 
+from punctures.apps.diagnosis import diagnose
 from punctures.errors import InvalidInput
-from punctures.pipeline.diagnosis import diagnose
 from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.model_store import ModelSet, load_models, save_models
 from punctures.pipeline.severity import SeverityModel

@@ -14,8 +14,8 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from punctures.apps.report import EPISODE_SCORES
 from punctures.pipeline.model_store import load_models
-from punctures.pipeline.report import EPISODE_SCORES
 
 PUNCTURES = [sys.executable, "-m", "punctures.cli.main"]
 PAPER_ROWS = (

@@ -12,9 +12,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import run_cli
 from test_diagnosis import train_small_models
 
+from punctures.apps.recovery import SCENARIOS, RecoveryConfig, RecoveryController
 from punctures.errors import InvalidInput
 from punctures.pipeline.model_store import load_models
-from punctures.pipeline.recovery import SCENARIOS, RecoveryConfig, RecoveryController
 from punctures.recorder.sim import SimulatedRig
 
 TOLERANCE_N = RecoveryConfig().tolerance_n  # 3 mN, ~7 % of f_ref (0.046 N)

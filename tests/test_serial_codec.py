@@ -10,7 +10,7 @@ import pytest
 
 from punctures.recorder.serial import codec
 
-PROTOCOL_H = Path(__file__).parent.parent / "recorder/firmware/softbot_firmware/src/protocol.h"
+PROTOCOL_H = Path(__file__).parent.parent / "recorder/src/firmware/softbot_firmware/src/protocol.h"
 
 
 def test_crc_is_ccitt_false() -> None:

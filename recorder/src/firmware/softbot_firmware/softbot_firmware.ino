@@ -3,7 +3,7 @@
 // The whole firmware is in src/: a portable core (framing, protocol, pulse scheduler,
 // safety watchdog) and the board's hardware layer (src/hal_avr.cpp, with the wiring
 // table). Protocol: docs/serial-protocol.md. Build and flash: `make firmware`, then
-// `make -C recorder/firmware flash PORT=/dev/ttyACM0`.
+// `make -C recorder/src/firmware flash PORT=/dev/ttyACM0`.
 #include "src/device.h"
 #include "src/hal_avr.h"
 

@@ -1,6 +1,6 @@
 """The firmware's host build on a pseudo-terminal, fed by the simulator's physics.
 
-`Emulator` compiles `recorder/firmware` for the PC (once per source version, into the
+`Emulator` compiles `recorder/src/firmware` for the PC (once per source version, into the
 user's cache), starts it, and plays the physical world for it (`world.World`): it reads
 what the firmware reports on the child's stdout and writes sensor samples to its stdin,
 20 ms ahead of the device clock. The serial rig then talks to `/dev/pts/N` exactly as

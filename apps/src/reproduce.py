@@ -20,12 +20,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from punctures.apps import workflow
+from punctures.apps.report import Evaluation, write_report
 from punctures.datasets.build import build_dataset
 from punctures.datasets.recipes import Requirements, load_recipe
 from punctures.errors import InvalidInput
-from punctures.pipeline import workflow
 from punctures.pipeline.model_store import save_models
-from punctures.pipeline.report import Evaluation, write_report
 from punctures.recorder.plans import Plan, load_plan
 from punctures.recorder.runner import record_campaign
 

@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from punctures.apps.diagnosis_core import score_episodes
 from punctures.errors import InvalidInput
-from punctures.pipeline.diagnosis_core import score_episodes
 from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.features import FEATURE_NAMES
 from punctures.pipeline.model_store import ModelSet

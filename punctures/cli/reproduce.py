@@ -17,8 +17,8 @@ def reproduce(
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the simulated rig."),
 ) -> None:
     """The paper's whole job on the simulated rig, and its table beside the paper's."""
-    from punctures.pipeline.report import side_by_side
-    from punctures.pipeline.reproduce import reproduce as run
+    from punctures.apps.report import side_by_side
+    from punctures.apps.reproduce import reproduce as run
 
     evaluation, report, times = run(out, quick=quick, seed=seed)
     print_table(side_by_side(evaluation), evaluation.simulated)

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
+from punctures.apps.report import Evaluation
 from punctures.errors import InvalidInput
 from punctures.pipeline.data import open_split
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
 from punctures.pipeline.model_store import ModelSet
-from punctures.pipeline.report import Evaluation
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.training import TrainConfig, paper_features, train_detectors
 

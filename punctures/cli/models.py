@@ -28,7 +28,7 @@ def train(
     json: bool = typer.Option(False, "--json", help="Print the trained models' summary as JSON."),
 ) -> None:
     """Train the detectors on working episodes of the train split (and the severity model)."""
-    from punctures.pipeline import workflow
+    from punctures.apps import workflow
     from punctures.pipeline.model_store import save_models
 
     check_output_dir("--out", out)
@@ -70,9 +70,9 @@ def evaluate(
     ),
 ) -> None:
     """Evaluate trained models and write the report beside the paper's numbers."""
-    from punctures.pipeline import workflow
+    from punctures.apps import workflow
+    from punctures.apps.report import side_by_side, write_report
     from punctures.pipeline.model_store import load_models
-    from punctures.pipeline.report import side_by_side, write_report
 
     loaded = load_models(models)
     check_output_dir("--report", report)

@@ -1,7 +1,7 @@
-"""The wire protocol of `recorder/firmware` (docs/serial-protocol.md), host side.
+"""The wire protocol of `recorder/src/firmware` (docs/serial-protocol.md), host side.
 
 Frame on the wire: COBS(type:u8 seq:u16 body crc16:u16) 0x00, little-endian. The
-constants mirror `recorder/firmware/softbot_firmware/src/protocol.h`; a test compares the
+constants mirror `recorder/src/firmware/softbot_firmware/src/protocol.h`; a test compares the
 two so they cannot drift apart. The CRC is CRC-16/CCITT-FALSE, which `binascii.crc_hqx`
 computes in C, so the parser keeps up with a 1 kHz stream with room to spare.
 """

@@ -38,7 +38,7 @@ def diagnose(
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Sweep the seven chambers and report each: working or punctured, severity, keep/exclude."""
-    from punctures.pipeline.diagnosis import diagnose as run
+    from punctures.apps.diagnosis import diagnose as run
     from punctures.pipeline.model_store import load_models
 
     condition = condition_from_options(puncture, contact)
@@ -77,13 +77,13 @@ def recover(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run a failure-recovery scenario on the simulated rig and write its record and plot."""
-    from punctures.pipeline.model_store import load_models
-    from punctures.pipeline.recovery import (
+    from punctures.apps.recovery import (
         RecoveryConfig,
         RecoveryController,
         get_scenario,
         write_outputs,
     )
+    from punctures.pipeline.model_store import load_models
     from punctures.yamlio import load_yaml
 
     chosen = get_scenario(scenario)

@@ -30,14 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from punctures.errors import InvalidInput
-from punctures.pipeline.diagnosis import (
+from punctures.apps.diagnosis import (
     DEFAULT_DETECTOR,
     SEVERITY_LIMIT,
     Diagnosis,
     check_compatible,
     diagnose,
 )
+from punctures.errors import InvalidInput
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.conditions import Condition
 from punctures.recorder.hold import HoldStream

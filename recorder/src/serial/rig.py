@@ -1,4 +1,4 @@
-"""`SerialRig`: the rig interface on an Arduino Mega 2560 running `recorder/firmware`.
+"""`SerialRig`: the rig interface on an Arduino Mega 2560 running `recorder/src/firmware`.
 
 One reader thread turns the byte stream into frames (bad ones are counted, never used)
 and files them: replies to the command that asked, samples and valve events into
@@ -555,7 +555,7 @@ class SerialRig(Rig):
             "--rig",
             f"no answer from {self._where} within {self.settings.handshake_s:g} s at "
             f"{codec.BAUD} baud: is it an Arduino running the softbot firmware? Flash it "
-            "with `make firmware` and `make -C recorder/firmware flash PORT=...`",
+            "with `make firmware` and `make -C recorder/src/firmware flash PORT=...`",
         )
 
     def _check_version(self, hello: codec.Hello) -> codec.Hello:
@@ -564,7 +564,7 @@ class SerialRig(Rig):
                 "--rig",
                 f"{self._where} speaks protocol version {hello.version}, this toolkit speaks "
                 f"version {codec.PROTO_VERSION}; flash the firmware from this checkout "
-                "(make firmware, then make -C recorder/firmware flash PORT=...)",
+                "(make firmware, then make -C recorder/src/firmware flash PORT=...)",
             )
         return hello
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from punctures.apps.report import EPISODE_SCORE_COLUMNS
+from punctures.apps.report import EPISODE_SCORES as SCORES_FILE
 from punctures.errors import DamagedData, InvalidInput
-from punctures.pipeline.report import EPISODE_SCORE_COLUMNS
-from punctures.pipeline.report import EPISODE_SCORES as SCORES_FILE
 from punctures.viewer.filters import EpisodeFilter
 from punctures.viewer.model import Episode, Report, ScoreSeries, SeveritySeries
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from punctures import __version__
-from punctures.pipeline import figures
+from punctures.apps import figures
 from punctures.pipeline.evaluation import DetectionResult, SeverityResult
 from punctures.pipeline.model_store import ModelSet
 

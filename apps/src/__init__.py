@@ -1,0 +1,1 @@
+"""Applications built on the pipeline: the report, `reproduce`, online diagnosis and recovery."""
