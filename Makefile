@@ -28,9 +28,12 @@ $(STAMP): pyproject.toml requirements.lock $(FILES)
 reproduce: $(STAMP)
 	$(BIN)/punctures reproduce --out $(OUT)
 
+# Lint, format, type check ([tool.mypy] in pyproject.toml: over the whole package, which
+# resolves through the links in punctures/), then the tests.
 test: $(STAMP) firmware
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy -p punctures
 	$(BIN)/pytest
 
 # The Arduino Mega 2560 build (recorder/src/firmware): prints flash and RAM use, fails over the
@@ -68,4 +71,4 @@ lock:
 	mv requirements.lock.new requirements.lock
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache .mypy_cache
