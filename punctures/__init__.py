@@ -1,15 +1,38 @@
 """softbot-punctures: record, publish, detect and inspect punctures in soft actuators.
 
-The package is split by job, one sub-package per top-level folder of the repository:
-`punctures.recorder` (rigs, protocols, the simulator), `punctures.datasets`,
-`punctures.pipeline` and `punctures.viewer`; `punctures.cli` is the command line.
+The package is split by job, one sub-package per top-level folder of the repository, with
+arrows only downwards: `punctures.recorder` (rigs, protocols, the simulator, MCAP
+sessions) <- `punctures.datasets` (recipes, Parquet splits, the catalog) <-
+`punctures.pipeline` (features, detectors, severity, evaluation) <- `punctures.apps`
+(the report, `reproduce`, online diagnosis, recovery); `punctures.viewer` (rerun) reads
+recordings and datasets. This root holds what every part shares: `errors` (user-facing
+errors and exit codes), `validate` (configuration checks) and `yamlio` (YAML files);
+`punctures.cli` is the command line, on top of everything.
+
+Importing a package loads no heavy dependency (torch, scipy, scikit-learn, matplotlib,
+numba, rerun): those load with the modules that use them.
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from __future__ import annotations
 
-try:
-    __version__ = version("softbot-punctures")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+from typing import TYPE_CHECKING
 
 __all__ = ["__version__"]
+
+if TYPE_CHECKING:
+    __version__: str
+else:
+
+    def __getattr__(name: str) -> str:
+        """`__version__`, read from the installed metadata on first use: `importlib.metadata`
+        costs ~30 ms, and `punctures --help` should not pay it."""
+        if name != "__version__":
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        from importlib.metadata import PackageNotFoundError, version
+
+        global __version__
+        try:
+            __version__ = version("softbot-punctures")
+        except PackageNotFoundError:  # running from a source tree that was never installed
+            __version__ = "0+unknown"
+        return __version__

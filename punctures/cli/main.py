@@ -11,7 +11,6 @@ import sys
 import typer
 from typer._click import exceptions as click_errors  # typer 0.29 vendors click
 
-from punctures import __version__
 from punctures.cli import datasets, diagnose, models, record, recordings, reproduce, rig
 from punctures.cli import view as view_cmd
 from punctures.errors import PuncturesError
@@ -38,6 +37,8 @@ app.command(name="recover")(diagnose.recover)
 
 def _version(value: bool) -> None:
     if value:
+        from punctures import __version__
+
         typer.echo(f"punctures {__version__}")
         raise typer.Exit()
 

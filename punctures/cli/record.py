@@ -9,9 +9,7 @@ import typer
 
 from punctures.cli.options import condition_from_options, echo_json
 from punctures.errors import InvalidInput
-from punctures.recorder.campaign_dir import read_manifest
 from punctures.recorder.plans import BUILTIN_PLANS, load_plan
-from punctures.recorder.runner import record_campaign
 
 
 def record(
@@ -46,6 +44,9 @@ def record(
     json: bool = typer.Option(False, "--json", help="Print a machine-readable summary on stdout."),
 ) -> None:
     """Run a campaign plan, writing one MCAP file per session into --out with the plan beside it."""
+    from punctures.recorder.campaign_dir import read_manifest
+    from punctures.recorder.runner import record_campaign
+
     p = load_plan(plan)
     if puncture or contact:
         if not p.open_conditions:

@@ -8,7 +8,6 @@ import typer
 
 from punctures.cli.options import echo_json
 from punctures.errors import EXIT_DAMAGED
-from punctures.recorder.check import check_path, format_report
 
 app = typer.Typer(help="Check recorded sessions and campaign folders.", no_args_is_help=True)
 
@@ -23,6 +22,8 @@ def check(
     Reads whole and truncated files (a truncated file is normal after a crash). Exits 1
     when anything is damaged that no later session re-recorded.
     """
+    from punctures.recorder.check import check_path, format_report
+
     report = check_path(path)
     if json:
         echo_json(report.to_dict())

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
+
 import typer
 
 from punctures.cli.options import condition_from_options, echo_json, parse_settings
 from punctures.recorder.conditions import check_chamber
-from punctures.recorder.protocols import load_protocol
-from punctures.recorder.rigs import open_rig
-from punctures.recorder.streams import EpisodeStream
+
+if TYPE_CHECKING:
+    from punctures.recorder.streams import EpisodeStream
 
 app = typer.Typer(
     help="Describe a rig and run single perturbation episodes on it.", no_args_is_help=True
@@ -23,6 +24,8 @@ JSON = typer.Option(False, "--json", help="Print a machine-readable result on st
 @app.command()
 def describe(rig: str = RIG, seed: int = SEED, json: bool = JSON) -> None:
     """Print the rig's chambers, sensors, rates and simulator or firmware version."""
+    from punctures.recorder.rigs import open_rig
+
     with open_rig(rig, seed=seed) as r:
         d = r.describe()
     if json:
@@ -54,6 +57,9 @@ def run(
     json: bool = JSON,
 ) -> None:
     """Run one protocol on one chamber and summarise what the sensors saw."""
+    from punctures.recorder.protocols import load_protocol
+    from punctures.recorder.rigs import open_rig
+
     proto = load_protocol(protocol, parse_settings(settings))
     condition = condition_from_options(puncture, contact)
     chamber = check_chamber("--chamber", chamber)
@@ -71,6 +77,8 @@ def run(
 
 def summarise(stream: EpisodeStream) -> dict[str, object]:
     """A few numbers that show whether a perturbation moved the tip."""
+    import numpy as np
+
     accel = stream.imu.accel_si
     gyro = np.rad2deg(stream.imu.gyro_si)
     out: dict[str, object] = {

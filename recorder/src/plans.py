@@ -34,8 +34,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import N_CHAMBERS, Condition
 from punctures.recorder.protocols import Protocol, get_protocol
@@ -140,6 +138,8 @@ class Plan:
                 # round robin: repetition 1 of every chamber, then repetition 2, ...
                 items.sort(key=lambda cr: (cr[1], block.chambers.index(cr[0])))
             if block.order == "shuffled":
+                import numpy as np  # here: `punctures record --help` needs the plan names only
+
                 rng = np.random.default_rng([self.shuffle_seed, bi])
                 items = [items[i] for i in rng.permutation(len(items))]
             for chamber, rep in items:

@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from punctures.recorder.rig import IMU_INTERNAL_RATE_HZ, ImuConfig
 from punctures.recorder.sim.params import ImuNoiseParams
@@ -74,6 +73,8 @@ def dlpf_coefficients(bandwidth_hz: float) -> tuple[np.ndarray, np.ndarray]:
     The datasheet gives bandwidth and delay only (94 Hz: 3.0 ms); a Butterworth at that
     bandwidth has a group delay of ~2.4 ms at low frequency, close to it.
     """
+    from scipy import signal  # here, not at the top: scipy.signal costs ~0.7 s to import
+
     b, a = signal.butter(2, bandwidth_hz, fs=IMU_INTERNAL_RATE_HZ)
     return b, a
 
@@ -106,6 +107,8 @@ def imu_counts(
     gyro = (
         gyro + np.deg2rad(noise.gyro_noise_dps_per_rthz) * math.sqrt(fs / 2) * unit_noise[..., 3:]
     )
+
+    from scipy import signal  # lazily, as in `dlpf_coefficients`
 
     b, a = dlpf_coefficients(config.dlpf_hz)
     zi = signal.lfilter_zi(b, a)[None, :, None]
