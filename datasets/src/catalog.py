@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+import punctures
 from punctures import __version__
 from punctures.errors import DamagedData, InvalidInput
 from punctures.yamlio import dump_yaml, load_yaml
@@ -305,10 +306,16 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
+def _checkout_root() -> Path:
+    """The folder holding the `punctures/` package: a source checkout's root when run from
+    one (the installed files link back to it), else an installation's site-packages."""
+    return Path(punctures.__file__).resolve().parent.parent
+
+
 def code_version() -> str:
     """The package version, plus the git commit when run from a checkout."""
     text = f"softbot-punctures {__version__}"
-    repo = Path(__file__).resolve().parent.parent
+    repo = _checkout_root()
     if (repo / ".git").exists():
         try:
             out = subprocess.run(
@@ -375,7 +382,7 @@ def default_catalog_path() -> Path:
     here = Path.cwd() / "catalog.yaml"
     if here.exists():
         return here
-    repo = Path(__file__).resolve().parent.parent / "catalog.yaml"
+    repo = _checkout_root() / "catalog.yaml"
     if repo.exists():
         return repo
     return here
