@@ -15,7 +15,7 @@ FILES := $(VENV)/.package-files
 
 $(FILES): FORCE
 	@mkdir -p $(VENV)
-	@find -L punctures -type f ! -path '*/__pycache__/*' | sort > $@.new
+	@find -L punctures -type f ! -path '*/__pycache__/*' ! -path '*/build/*' | sort > $@.new
 	@cmp -s $@.new $@ && rm $@.new || mv $@.new $@
 
 $(STAMP): pyproject.toml requirements.lock $(FILES)
