@@ -5,19 +5,22 @@ arrows only downwards: `punctures.recorder` (rigs, protocols, the simulator, MCA
 sessions) <- `punctures.datasets` (recipes, Parquet splits, the catalog) <-
 `punctures.pipeline` (features, detectors, severity, evaluation) <- `punctures.apps`
 (the report, `reproduce`, online diagnosis, recovery); `punctures.viewer` (rerun) reads
-recordings and datasets. This root holds what every part shares: `errors` (user-facing
-errors and exit codes), `validate` (configuration checks) and `yamlio` (YAML files);
-`punctures.cli` is the command line, on top of everything.
+recordings and datasets. This root holds what every part shares: `errors` (the errors a
+user can cause, `PuncturesError` and its kinds, and their exit codes), `validate`
+(configuration checks), `yamlio` (YAML files) and `lazy` (package names loaded on first
+use); `punctures.cli` is the command line, on top of everything.
 
 Importing a package loads no heavy dependency (torch, scipy, scikit-learn, matplotlib,
-numba, rerun): those load with the modules that use them.
+numba, rerun, pyarrow): those load with the modules that use them.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-__all__ = ["__version__"]
+from punctures.errors import DamagedData, InvalidInput, PuncturesError
+
+__all__ = ["DamagedData", "InvalidInput", "PuncturesError", "__version__"]
 
 if TYPE_CHECKING:
     __version__: str
@@ -36,3 +39,6 @@ else:
         except PackageNotFoundError:  # running from a source tree that was never installed
             __version__ = "0+unknown"
         return __version__
+
+    def __dir__() -> list[str]:
+        return sorted({*globals(), "__version__"})

@@ -15,6 +15,8 @@ import sys
 import pytest
 
 HEAVY = ("torch", "scipy", "sklearn", "matplotlib", "numba", "rerun")
+# `--help` needs no numerics at all: it stays a fraction of a second (bench/bench_startup.py)
+NOT_FOR_HELP = (*HEAVY, "numpy", "pyarrow", "pandas")
 
 COMMANDS = [
     [],
@@ -52,18 +54,18 @@ print(json.dumps({"modules": sorted(sys.modules)}))
 """
 
 
-def _loaded_heavy(code: str, *args: str) -> tuple[dict, list[str]]:
+def _loaded_heavy(code: str, *args: str, heavy: tuple[str, ...] = HEAVY) -> tuple[dict, list[str]]:
     done = subprocess.run(
         [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120
     )
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout.splitlines()[-1])
     tops = {name.partition(".")[0] for name in result["modules"]}
-    return result, sorted(tops.intersection(HEAVY))
+    return result, sorted(tops.intersection(heavy))
 
 
 def test_every_help_loads_no_heavy_dependency() -> None:
-    result, heavy = _loaded_heavy(_HELP_CHILD, json.dumps(COMMANDS))
+    result, heavy = _loaded_heavy(_HELP_CHILD, json.dumps(COMMANDS), heavy=NOT_FOR_HELP)
     assert result["codes"] == [0] * len(COMMANDS)  # each --help was shown, not an error
     assert "punctures.cli.main" in result["modules"]
     assert heavy == []

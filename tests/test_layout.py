@@ -52,6 +52,7 @@ def test_the_type_checker_finds_the_simulator_module(tmp_path: Path) -> None:
     probe = tmp_path / "probe.py"
     probe.write_text(
         "import punctures.recorder.sim\n\nreveal_type(punctures.recorder.sim.SimulatedRig)\n"
+        "reveal_type(punctures.recorder.open_rig)\n"
     )
     done = subprocess.run(
         [
@@ -78,6 +79,10 @@ def test_the_type_checker_finds_the_simulator_module(tmp_path: Path) -> None:
     assert revealed is not None, report
     # the class's constructor, with its module's name: not `Any`
     assert re.fullmatch(r"def \(.*\) -> punctures\.recorder\.sim\.[\w.]*SimulatedRig", revealed[1])
+    # a name a package's `__init__` loads lazily is the real object to mypy
+    lazy = re.search(r'probe\.py:4: note: Revealed type is "(.*)"', done.stdout)
+    assert lazy is not None, report
+    assert re.fullmatch(r"def \(.*\) -> punctures\.recorder\.rig\.Rig", lazy[1])
     # mypy's log names the file it parsed for the module
     parsed = re.findall(r"Parsing (\S+) \(punctures\.recorder\.sim\)", done.stderr)
     assert parsed, report

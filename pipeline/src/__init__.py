@@ -1,1 +1,63 @@
-"""Pipeline: features, puncture detectors, the severity model and evaluation (not built yet)."""
+"""The learning core (paper, sections III-D to IV-B): features, detectors, severity, evaluation.
+
+On dataset splits (`EpisodeSet`, `read_split`): `extract` computes the sixty features,
+`ttest_ranking` and `working_only_selection` choose the ones a model uses, `Detector`
+is the one interface of the puncture detectors (`DETECTORS` by key), `SeverityModel`
+predicts the severity alpha, `train_detectors` trains them under a `TrainConfig`,
+`evaluate_detectors` and `evaluate_severity` score them on test splits, and
+`save_models` / `load_models` keep a `ModelSet` on disk without pickle. The applications
+built on it (report, reproduce, diagnosis, recovery) are `punctures.apps`.
+See docs/pipeline.md.
+
+Every name loads its module on first use (`punctures.lazy`): torch, scikit-learn,
+scipy and numba load with the modules that compute, not with the package.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from punctures.lazy import lazy_exports
+
+__all__ = [
+    "DETECTORS",
+    "Detector",
+    "EpisodeSet",
+    "ModelSet",
+    "Selection",
+    "SeverityModel",
+    "TrainConfig",
+    "evaluate_detectors",
+    "evaluate_severity",
+    "extract",
+    "load_models",
+    "read_split",
+    "save_models",
+    "train_detectors",
+    "ttest_ranking",
+    "working_only_selection",
+]
+
+if TYPE_CHECKING:
+    from punctures.pipeline.detectors import DETECTORS, Detector
+    from punctures.pipeline.episodes import EpisodeSet, read_split
+    from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
+    from punctures.pipeline.features import extract
+    from punctures.pipeline.model_store import ModelSet, load_models, save_models
+    from punctures.pipeline.selection import Selection, ttest_ranking, working_only_selection
+    from punctures.pipeline.severity import SeverityModel
+    from punctures.pipeline.training import TrainConfig, train_detectors
+else:
+    __getattr__, __dir__ = lazy_exports(
+        __name__,
+        {
+            "detectors": ["DETECTORS", "Detector"],
+            "episodes": ["EpisodeSet", "read_split"],
+            "evaluation": ["evaluate_detectors", "evaluate_severity"],
+            "features": ["extract"],
+            "model_store": ["ModelSet", "load_models", "save_models"],
+            "selection": ["Selection", "ttest_ranking", "working_only_selection"],
+            "severity": ["SeverityModel"],
+            "training": ["TrainConfig", "train_detectors"],
+        },
+    )

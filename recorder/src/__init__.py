@@ -1,5 +1,65 @@
-"""Recording: the rig interface, perturbation protocols and the rigs themselves.
+"""Recording: the rig interface, perturbation protocols, campaign plans and MCAP sessions.
 
-`rig.Rig` is what every rig offers the recorder; `sim.SimulatedRig` is the embedded
-physics model, the serial rig (Arduino Mega over USB) implements the same interface.
+`Rig` is what every rig offers the recorder; two implement it, the simulated rig
+(`punctures.recorder.sim`, a seeded physics model) and the serial rig
+(`punctures.recorder.serial`, an Arduino Mega 2560 over USB). `open_rig` opens either
+from a `--rig` value. A `Protocol` perturbs one chamber; a `Plan` lists a campaign's
+episodes; `record_campaign` runs a plan into a campaign folder of MCAP session files,
+which `read_session` reads back and `check_path` checks. Formats:
+docs/recording-format.md.
+
+Every name loads its module on first use (`punctures.lazy`).
 """
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from punctures.lazy import lazy_exports
+
+__all__ = [
+    "CheckReport",
+    "Condition",
+    "EpisodeRequest",
+    "EpisodeStream",
+    "ImuConfig",
+    "Plan",
+    "Protocol",
+    "RecordResult",
+    "Rig",
+    "RigDescription",
+    "SessionRead",
+    "check_path",
+    "get_protocol",
+    "load_plan",
+    "load_protocol",
+    "open_rig",
+    "read_session",
+    "record_campaign",
+]
+
+if TYPE_CHECKING:
+    from punctures.recorder.check import CheckReport, check_path
+    from punctures.recorder.conditions import Condition
+    from punctures.recorder.plans import Plan, load_plan
+    from punctures.recorder.protocols import Protocol, get_protocol, load_protocol
+    from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
+    from punctures.recorder.rigs import open_rig
+    from punctures.recorder.runner import RecordResult, record_campaign
+    from punctures.recorder.session_reader import SessionRead, read_session
+    from punctures.recorder.streams import EpisodeStream
+else:
+    __getattr__, __dir__ = lazy_exports(
+        __name__,
+        {
+            "check": ["CheckReport", "check_path"],
+            "conditions": ["Condition"],
+            "plans": ["Plan", "load_plan"],
+            "protocols": ["Protocol", "get_protocol", "load_protocol"],
+            "rig": ["EpisodeRequest", "ImuConfig", "Rig", "RigDescription"],
+            "rigs": ["open_rig"],
+            "runner": ["RecordResult", "record_campaign"],
+            "session_reader": ["SessionRead", "read_session"],
+            "streams": ["EpisodeStream"],
+        },
+    )
