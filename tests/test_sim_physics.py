@@ -141,7 +141,7 @@ def test_tip_contact_raises_first_bending_frequency_and_damping(raw_physics):
     after = (LOCALISATION.commands[1].start_ms + LOCALISATION.deflate_ms + 30) * 1e-3
     f_free, z_free = _free_response(raw.imu_rate[0, :, 1], after)
     f_contact, z_contact = _free_response(raw.imu_rate[1, :, 1], after)
-    assert 2.0 < f_free < 10.0  # "first bending mode of a few Hz" (DESIGN 3)
+    assert 2.0 < f_free < 10.0  # "first bending mode of a few Hz" (docs/design.md, "The rig")
     # The object adds a 300 N/m spring and damper at the tip: the design expects a
     # clearly stiffer and more damped response, at least 1.5x on both.
     assert f_contact > 1.5 * f_free

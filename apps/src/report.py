@@ -1,6 +1,6 @@
 """`report.md`, `metrics.json` and the figures of an evaluation.
 
-The report opens with the side-by-side table of DESIGN section 8: the paper's numbers,
+The report opens with the side-by-side table (docs/design.md): the paper's numbers,
 then this run's by the paper's threshold rule and by the deployable one. Runs on the
 simulated rig say so beside the table.
 """

@@ -1,1 +1,1 @@
-"""Pipeline: features, puncture detectors, the severity model and evaluation (not built yet)."""
+"""Pipeline, the learning core: features, puncture detectors, the severity model, evaluation."""

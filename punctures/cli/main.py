@@ -1,7 +1,7 @@
 """Entry point of the `punctures` command.
 
 Sub-commands live in their own modules and are added here. A `PuncturesError` raised
-anywhere below becomes one line on stderr and its exit code (DESIGN section 9).
+anywhere below becomes one line on stderr and its exit code (docs/design.md, "Conventions").
 """
 
 from __future__ import annotations

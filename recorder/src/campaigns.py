@@ -1,4 +1,4 @@
-"""The paper's campaigns as blocks of identical episodes (paper III-C, DESIGN section 6).
+"""The paper's campaigns as blocks of identical episodes (paper III-C; docs/design.md, "Datasets").
 
 Counts are the paper's: Dataset 1 has 1388 episodes (682 working, 706 punctured) over
 chambers 1-7, about 100 per chamber and case; Dataset 2 has 99 (49 + 50) on chamber 4

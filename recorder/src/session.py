@@ -86,7 +86,7 @@ class Pacer:
 
 
 def episode_labels(ep: PlannedEpisode, rig_id: str, campaign: str) -> dict[str, Any]:
-    """The labels of DESIGN section 5, as EpisodeBoundary fields."""
+    """The episode labels (docs/recording-format.md), as EpisodeBoundary fields."""
     punctures = ep.condition.punctures
     return {
         "episode_id": ep.episode_id,

@@ -1,1 +1,1 @@
-"""Viewer: episodes, errors and severity in rerun (not built yet)."""
+"""Viewer: recordings, dataset splits and evaluation reports in rerun (`punctures view`)."""

@@ -1,4 +1,4 @@
-# Dataset 1 of the paper (DESIGN section 6): single-chamber punctures, chambers 1-7, each
+# Dataset 1 of the paper (section III-C): single-chamber punctures, chambers 1-7, each
 # working and punctured, about 100 episodes per chamber and case: 1388 (682 working,
 # 706 punctured) from the built-in plan `paper-dataset1`. Train and test splits; the
 # paper gives no ratio, 70/30 stratified by chamber and label is ours.

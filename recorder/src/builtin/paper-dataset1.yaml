@@ -1,4 +1,4 @@
-# Dataset 1 of the paper (section III-C, DESIGN section 6): single-chamber punctures.
+# Dataset 1 of the paper (section III-C; docs/design.md, "Datasets"): single-chamber punctures.
 # 1388 episodes: 682 working (4 x 97 + 3 x 98) and 706 punctured (6 x 101 + 100), about
 # 100 per chamber and case. The paper does not give Dataset 1's hole size: 1.06 mm, the
 # middle of its severity needles.
