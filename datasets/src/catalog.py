@@ -43,8 +43,8 @@ FORMAT = "punctures-catalog/1"
 VERSION_RE = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)$")
 HEADER = (
     "# The dataset catalog: every dataset version built here, with its recipe, sources\n"
-    "# and checksums (DESIGN section 6, docs/datasets.md). Written by `punctures datasets\n"
-    "# build`; do not edit by hand.\n"
+    "# and checksums (docs/datasets.md). Written by `punctures datasets build`; do not\n"
+    "# edit by hand.\n"
 )
 LEFT_OUT_LISTED = 200  # left-out episodes named in the catalog; the count is always exact
 
