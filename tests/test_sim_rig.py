@@ -7,10 +7,11 @@ import pytest
 
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import Condition
+from punctures.recorder.kinds import Valve
 from punctures.recorder.protocols import LOCALISATION, SEVERITY
 from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig
 from punctures.recorder.sim import SimulatedRig
-from punctures.recorder.streams import EXHAUST, INLET, EpisodeStream
+from punctures.recorder.streams import EpisodeStream
 
 REQUESTS = [
     EpisodeRequest(LOCALISATION, 1, Condition()),
@@ -83,7 +84,7 @@ def test_streams_follow_the_protocol():
     assert np.all(np.diff(loc.imu.seq.astype(np.int64)) == 1)
     # Valve events as executed: inlet open/close 20 ms apart, then the exhaust 500 ms later.
     t = (loc.valves.t_ns - loc.start_ns) / 1e6
-    assert list(loc.valves.valve) == [INLET, INLET, EXHAUST, EXHAUST]
+    assert list(loc.valves.valve) == [Valve.INLET, Valve.INLET, Valve.EXHAUST, Valve.EXHAUST]
     assert list(loc.valves.is_open) == [True, False, True, False]
     assert np.allclose(t, [200, 220, 720, 740])
     assert set(loc.valves.chamber) == {1}

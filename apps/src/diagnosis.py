@@ -39,6 +39,7 @@ from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.features import FEATURE_NAMES
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.conditions import Condition
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.protocols import LOCALISATION, Protocol
 from punctures.recorder.rig import EpisodeRequest, Rig, RigDescription
 from punctures.recorder.streams import EpisodeStream
@@ -135,9 +136,9 @@ def check_compatible(models: ModelSet, rig: RigDescription, detector: str) -> No
             f"trained on IMU data at {rate:g} Hz but the rig records at {rig.imu.rate_hz:g} Hz; "
             "train models on recordings of this rig's configuration",
         )
-    if rig.n_chambers != 7:
+    if rig.n_chambers != N_CHAMBERS:
         raise InvalidInput(
-            "--rig", f"the sweep needs a 7-chamber rig, this one has {rig.n_chambers}"
+            "--rig", f"the sweep needs a {N_CHAMBERS}-chamber rig, this one has {rig.n_chambers}"
         )
     models.detector(detector)  # refuses an unknown key, naming the ones there are
 

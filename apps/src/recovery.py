@@ -41,6 +41,7 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.conditions import Condition
 from punctures.recorder.hold import HoldStream
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.rig import Rig
 from punctures.validate import check_range, from_mapping
 
@@ -558,7 +559,7 @@ def plot(result: RecoveryResult, path: Path) -> None:
         result.f_ref_n - cfg.eps_th_n, result.f_ref_n + cfg.eps_th_n, color="0.9", label="± eps_th"
     )
     colors = plt.get_cmap("tab10")
-    for c in range(7):
+    for c in range(N_CHAMBERS):
         for j, h in enumerate(tl.holds):
             ax_p.plot(
                 (h.pressure.t_ns - t0) * 1e-9,

@@ -42,11 +42,12 @@ import numpy as np
 
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import Condition
+from punctures.recorder.kinds import N_CHAMBERS, VALVE_LABELS, Valve
 from punctures.recorder.plans import PlannedEpisode
 from punctures.recorder.protocols import Protocol, get_protocol
 from punctures.recorder.rig import ImuConfig, RigDescription
 from punctures.recorder.session import SessionInfo, SessionWriter
-from punctures.recorder.streams import EXHAUST, INLET, EpisodeStream, ImuSamples, ValveEvents
+from punctures.recorder.streams import EpisodeStream, ImuSamples, ValveEvents
 from punctures.validate import check_output_dir
 from punctures.yamlio import dump_yaml, load_yaml
 
@@ -193,9 +194,7 @@ def load_mapping(path: Path) -> Mapping:
             raise InvalidInput(f"{where}: episodes", "expected per_file or {column: NAME}")
         ep_col = str(episodes["column"])
     valves = data.get("valves", "nominal")
-    if valves != "nominal" and (
-        not isinstance(valves, dict) or set(valves) != {"inlet", "exhaust"}
-    ):
+    if valves != "nominal" and (not isinstance(valves, dict) or set(valves) != set(VALVE_LABELS)):
         raise InvalidInput(
             f"{where}: valves", "expected nominal or {inlet: COLUMN, exhaust: COLUMN}"
         )
@@ -340,7 +339,9 @@ def _condition(labels: dict[str, Any], where: str) -> tuple[int, Condition]:
     try:
         chamber = int(labels["chamber"])
     except (TypeError, ValueError):
-        raise InvalidInput(where, f"chamber {labels['chamber']!r} is not a number 1-7") from None
+        raise InvalidInput(
+            where, f"chamber {labels['chamber']!r} is not a number 1-{N_CHAMBERS}"
+        ) from None
     state = str(labels["state"]).strip().lower()
     if state not in ("working", "punctured"):
         raise InvalidInput(
@@ -474,12 +475,12 @@ def _stream(
         for cmd in mapping.protocol.commands:
             for at, is_open in ((cmd.start_ms, True), (cmd.start_ms + cmd.duration_ms, False)):
                 times.append(clock + round(at * 1e6))
-                kinds.append(INLET if cmd.valve == "inlet" else EXHAUST)
+                kinds.append(cmd.valve)
                 opens.append(is_open)
     else:
         times, kinds, opens = [], [], []
-        for name, kind in (("inlet", INLET), ("exhaust", EXHAUST)):
-            state = ep["valves"][name]
+        for kind in Valve:
+            state = ep["valves"][kind.label]
             change = np.flatnonzero(np.diff(state.astype(np.int8)) != 0) + 1
             if state[0]:
                 change = np.concatenate(([0], change))

@@ -20,6 +20,7 @@ import pyarrow.parquet as pq
 
 from punctures.datasets.reader import VALVE_KINDS, Episode
 from punctures.datasets.recipes import Window
+from punctures.recorder.kinds import Valve
 
 FORMAT_VERSION = "1"
 ROWS_PER_GROUP = 64
@@ -117,7 +118,7 @@ def window_of(ep: Episode, window: Window) -> tuple[int, int] | str:
     if window.anchor == "episode_start":
         anchor = ep.start_ns
     else:
-        mine = (ep.valve_chamber == ep.chamber) & (ep.valve_kind == 0) & ep.valve_open
+        mine = (ep.valve_chamber == ep.chamber) & (ep.valve_kind == Valve.INLET) & ep.valve_open
         if not mine.any():
             return f"no inlet opening of chamber {ep.chamber}: the window cannot be placed"
         anchor = int(ep.valve_t_ns[mine][0])

@@ -22,6 +22,7 @@ from pathlib import Path
 from punctures.datasets.catalog import Catalog, DatasetEntry, sha256_file, verify_entry
 from punctures.datasets.parquet_io import UNITS
 from punctures.errors import DamagedData
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.validate import check_output_dir
 from punctures.yamlio import dump_yaml
 
@@ -29,7 +30,7 @@ COLUMN_MEANINGS = {
     "episode_id": "unique within the dataset: `<campaign>/<session file stem>/<index>`",
     "campaign": "the campaign (plan) the episode was recorded in",
     "protocol": "perturbation protocol (`localisation`, `severity`)",
-    "chamber": "chamber under test, 1-7",
+    "chamber": f"chamber under test, 1-{N_CHAMBERS}",
     "label": "`working` or `punctured` (the chamber under test)",
     "is_punctured": '`label == "punctured"`',
     "diameter_mm": "puncture diameter of the chamber under test, 0 for none",
@@ -61,7 +62,7 @@ COLUMN_MEANINGS = {
     "valve_kind": "`inlet` or `exhaust`",
     "valve_open": "true when the valve opened",
     "pressure_t_s": "pressure sample times, whole episode (null when not recorded)",
-    "pressure_kpa": "gauge pressure, one inner list of 7 chambers per sample (null when not recorded)",
+    "pressure_kpa": f"gauge pressure, one inner list of {N_CHAMBERS} chambers per sample (null when not recorded)",
     "force_t_s": "tip-force sample times, whole episode (null when not recorded)",
     "force_n": "tip force (null when not recorded)",
 }

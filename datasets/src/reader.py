@@ -32,13 +32,14 @@ import numpy as np
 from punctures.datasets.mcap_scan import McapStream
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
+from punctures.recorder.kinds import N_CHAMBERS, VALVE_LABELS
 from punctures.recorder.mcap_reader import ChannelMessages
 from punctures.recorder.session_reader import COUNT_FIELDS, LABEL_FIELDS, decode_channel
 from punctures.yamlio import load_yaml
 
 RATE_TOLERANCE = 0.02
 STATES = ("working", "punctured")
-VALVE_KINDS = ("inlet", "exhaust")
+VALVE_KINDS = VALVE_LABELS  # the split format's text of each valve code
 
 
 @dataclass
@@ -55,7 +56,7 @@ class Episode:
     imu: np.ndarray  # (6, n) float32: accel x y z (m/s^2), gyro x y z (rad/s), one row each
     valve_t_ns: np.ndarray
     valve_chamber: np.ndarray  # int8
-    valve_kind: np.ndarray  # uint8: 0 inlet, 1 exhaust
+    valve_kind: np.ndarray  # uint8: a kinds.Valve code, 0 inlet, 1 exhaust
     valve_open: np.ndarray  # bool
     pressure_t_ns: np.ndarray | None = None
     pressure_kpa: np.ndarray | None = None  # (m, chambers) float64
@@ -306,7 +307,7 @@ def _layout(kind: str, meta: dict[str, str]) -> msg.FixedLayout:
     if kind == "valves":
         return msg.VALVE
     if kind == "pressure":
-        return msg.pressure_layout(int(meta.get("chambers", "7")))
+        return msg.pressure_layout(int(meta.get("chambers", str(N_CHAMBERS))))
     return msg.FORCE
 
 
@@ -413,7 +414,7 @@ def _finish(
         vt, _, vd = joined["valves"]
         ep.valve_t_ns = vt
         ep.valve_chamber = vd["chamber"].astype(np.int8)
-        ep.valve_kind = (vd["valve"].astype(np.int16) - 1).clip(0, 1).astype(np.uint8)
+        ep.valve_kind = msg.valve_from_proto(vd["valve"])
         ep.valve_open = vd["open"].astype(bool)
     if joined["pressure"] is not None:
         pt, _, pd = joined["pressure"]
@@ -431,8 +432,8 @@ def _label_problems(labels: dict[str, Any]) -> list[str]:
     out = []
     if labels.get("state") not in STATES:
         out.append(f"state {labels.get('state')!r} is not working or punctured")
-    if not 1 <= int(labels.get("chamber", 0)) <= 7:
-        out.append(f"chamber {labels.get('chamber')!r} is not 1 to 7")
+    if not 1 <= int(labels.get("chamber", 0)) <= N_CHAMBERS:
+        out.append(f"chamber {labels.get('chamber')!r} is not 1 to {N_CHAMBERS}")
     if not labels.get("protocol"):
         out.append("no protocol")
     if not labels.get("end_ns", 0) > labels.get("start_ns", 0):

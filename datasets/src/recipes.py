@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from punctures.errors import InvalidInput
+from punctures.recorder.kinds import CHAMBERS, N_CHAMBERS
 from punctures.validate import check_int, check_range, from_mapping
 from punctures.yamlio import load_yaml
 
@@ -69,7 +70,7 @@ class Selection:
     means "no other chamber punctured"."""
 
     protocols: tuple[str, ...] | None = ()  # () or null: any
-    chambers: tuple[int, ...] | None = (1, 2, 3, 4, 5, 6, 7)
+    chambers: tuple[int, ...] | None = CHAMBERS
     labels: tuple[str, ...] | None = ("working", "punctured")
     contact: bool | None = None
     # chambers punctured besides the one under test: [] none, [3, 5] exactly these,
@@ -85,11 +86,11 @@ class Selection:
             set_(self, "protocols", ())
         elif self.protocols != ():
             set_(self, "protocols", _nonempty("protocols", self.protocols, str))
-        chambers = (1, 2, 3, 4, 5, 6, 7)
+        chambers = CHAMBERS
         if self.chambers is not None:
             chambers = _nonempty("chambers", self.chambers, int)
         for c in chambers:
-            check_int("chambers", c, 1, 7)
+            check_int("chambers", c, 1, N_CHAMBERS)
         set_(self, "chambers", chambers)
         labels = ("working", "punctured")
         if self.labels is not None:
@@ -100,7 +101,7 @@ class Selection:
         if self.other_failed is not None:
             other = _tuple("other_failed", self.other_failed, int)
             for c in other:
-                check_int("other_failed", c, 1, 7)
+                check_int("other_failed", c, 1, N_CHAMBERS)
             set_(self, "other_failed", tuple(sorted(other)))
         if self.diameters_mm is not None:
             ds = _nonempty("diameters_mm", self.diameters_mm, float)

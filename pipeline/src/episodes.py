@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from punctures.errors import InvalidInput
-from punctures.recorder.streams import INLET, EpisodeStream
+from punctures.recorder.kinds import Valve
+from punctures.recorder.streams import EpisodeStream
 
 IMU_COLUMNS = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
 AXES = ("ax", "ay", "az", "gx", "gy", "gz")
@@ -103,7 +104,7 @@ def from_streams(streams: Sequence[EpisodeStream], name: str = "streams") -> Epi
     for s in streams:
         mine = s.valves.chamber == s.chamber
         t = (s.valves.t_ns[mine] - s.start_ns) * 1e-9
-        inlet = s.valves.valve[mine] == INLET
+        inlet = s.valves.valve[mine] == Valve.INLET
         opened = s.valves.is_open[mine]
         valves.append(
             ValveTimes(
@@ -171,7 +172,7 @@ def read_split(path: str | Path, name: str | None = None) -> EpisodeSet:
     valves = []
     for i in range(table.num_rows):
         mine = v_ch[i] == chamber[i]
-        t, inlet, opened = v_t[i][mine], v_kind[i][mine] == "inlet", v_open[i][mine]
+        t, inlet, opened = v_t[i][mine], v_kind[i][mine] == Valve.INLET.label, v_open[i][mine]
         valves.append(
             ValveTimes(
                 t[inlet & opened], t[inlet & ~opened], t[~inlet & opened], t[~inlet & ~opened]

@@ -7,6 +7,7 @@ import typer
 
 from punctures.cli.options import condition_from_options, echo_json, parse_settings
 from punctures.recorder.conditions import check_chamber
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.protocols import load_protocol
 from punctures.recorder.rigs import open_rig
 from punctures.recorder.streams import EpisodeStream
@@ -40,7 +41,7 @@ def describe(rig: str = RIG, seed: int = SEED, json: bool = JSON) -> None:
 
 @app.command()
 def run(
-    chamber: int = typer.Option(..., "--chamber", help="Chamber under test, 1 to 7."),
+    chamber: int = typer.Option(..., "--chamber", help=f"Chamber under test, 1 to {N_CHAMBERS}."),
     protocol: str = typer.Option(
         "localisation", "--protocol", help="Built-in name or a YAML file."
     ),

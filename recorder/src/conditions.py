@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from punctures.errors import InvalidInput
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.validate import check_int, check_range, from_mapping
 
-N_CHAMBERS = 7
 # Needles used in the paper go up to 2.00 mm; beyond 5 mm the hole is as large as the
 # chamber wall is thick and the chamber is simply open, not punctured.
 MAX_DIAMETER_MM = 5.0

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
+from punctures.recorder.kinds import N_CHAMBERS, Valve
+
 PACKAGE = "punctures.v1"
 PROTO_FILE = "punctures/v1/recording.proto"
 
@@ -150,12 +152,27 @@ FORCE = FixedLayout(
     ),
 )
 
-# Valve enum values on the wire: the stream's INLET (0) / EXHAUST (1) plus one, since a
-# proto3 enum's zero is "unspecified".
-VALVE_ENUM = {"VALVE_UNSPECIFIED": 0, "VALVE_INLET": 1, "VALVE_EXHAUST": 2}
+# The recording's protobuf `Valve` enum is a `kinds.Valve` code plus one, since a proto3
+# enum's zero is "unspecified". This is the one place that knows the offset.
+_VALVE_PROTO_OFFSET = 1
+VALVE_PROTO: dict[Valve, int] = {v: int(v) + _VALVE_PROTO_OFFSET for v in Valve}
+VALVE_ENUM = {"VALVE_UNSPECIFIED": 0, **{f"VALVE_{v.name}": n for v, n in VALVE_PROTO.items()}}
 BOUNDARY_ENUM = {"BOUNDARY_UNSPECIFIED": 0, "BOUNDARY_BEGIN": 1, "BOUNDARY_END": 2}
 BEGIN = 1
 END = 2
+
+
+def valve_to_proto(codes: np.ndarray) -> np.ndarray:
+    """`ValveEvents.valve` codes as the protobuf enum values a recording stores (uint8)."""
+    return np.asarray(codes).astype(np.uint8) + _VALVE_PROTO_OFFSET
+
+
+def valve_from_proto(values: np.ndarray) -> np.ndarray:
+    """Stored protobuf enum values as valve codes (uint8). A value that names no valve
+    (unspecified 0, or beyond the last) is clipped to the nearest one, INLET or EXHAUST."""
+    codes = np.asarray(values).astype(np.int16) - _VALVE_PROTO_OFFSET
+    return codes.clip(min(Valve), max(Valve)).astype(np.uint8)
+
 
 # (number, name, type, repeated) of the EpisodeBoundary message, the labelled boundary.
 EPISODE_FIELDS: tuple[tuple[int, str, str, bool], ...] = (
@@ -212,7 +229,7 @@ def _file_descriptor(n_chambers: int) -> descriptor_pb2.FileDescriptorProto:
 
 
 @cache
-def schema_data(n_chambers: int = 7) -> bytes:
+def schema_data(n_chambers: int = N_CHAMBERS) -> bytes:
     """The MCAP schema record's data: a serialized `FileDescriptorSet` of our one file.
 
     The pressure list length is not part of a protobuf schema; `n_chambers` is only
@@ -226,7 +243,7 @@ def schema_data(n_chambers: int = 7) -> bytes:
 @cache
 def _message_class(full_name: str) -> Any:
     pool = descriptor_pool.DescriptorPool()
-    pool.Add(_file_descriptor(7))
+    pool.Add(_file_descriptor(N_CHAMBERS))
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(full_name))
 
 

@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 
 from punctures.errors import InvalidInput
-from punctures.recorder.conditions import N_CHAMBERS, Condition
+from punctures.recorder.conditions import Condition
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.protocols import Protocol, get_protocol
 from punctures.validate import check_int
 from punctures.yamlio import dump_yaml, load_yaml
@@ -208,7 +209,7 @@ def default_prompt(condition: Condition) -> str:
 def _chambers(value: Any, where: str) -> tuple[int, ...]:
     items = value if isinstance(value, list) else [value]
     if not items:
-        raise InvalidInput(where, "expected at least one chamber, 1 to 7")
+        raise InvalidInput(where, f"expected at least one chamber, 1 to {N_CHAMBERS}")
     out: list[int] = []
     for item in items:
         if isinstance(item, bool) or not isinstance(item, int):
@@ -336,7 +337,9 @@ def _block(
         condition = _guard(problems, Condition.from_dict, raw["condition"], f"{where}.condition")
     chambers = None
     if "chambers" not in raw:
-        problems.append(f"{where}.chambers: missing; list the chambers to perturb (1 to 7)")
+        problems.append(
+            f"{where}.chambers: missing; list the chambers to perturb (1 to {N_CHAMBERS})"
+        )
     else:
         chambers = _guard(problems, _chambers, raw["chambers"], f"{where}.chambers")
     repetitions = None

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from punctures.errors import InvalidInput
+from punctures.recorder.kinds import Valve
 from punctures.validate import check_int, check_range, from_mapping
 
 # Bounds that protect a silicone chamber and keep episodes finite: an inlet valve open
@@ -35,7 +36,13 @@ class ValveCommand:
 
     start_ms: float
     duration_ms: float
-    valve: str  # "inlet" or "exhaust"
+    valve: Valve
+
+    def __post_init__(self) -> None:
+        # A programming error, not the user's: text ("inlet") would compare unequal to
+        # every member and silently become the other valve downstream.
+        if not isinstance(self.valve, Valve):
+            raise TypeError(f"ValveCommand.valve must be a Valve, got {self.valve!r}")
 
 
 @dataclass(frozen=True)
@@ -76,10 +83,12 @@ class Protocol:
     @property
     def commands(self) -> tuple[ValveCommand, ...]:
         """The valve openings of the chamber under test, in time order."""
-        inflate = ValveCommand(self.baseline_ms, self.inflate_ms, "inlet")
+        inflate = ValveCommand(self.baseline_ms, self.inflate_ms, Valve.INLET)
         first_deflate = self.baseline_ms + self.inflate_ms + self.delay_ms
         deflates = tuple(
-            ValveCommand(first_deflate + k * self.deflate_spacing_ms, self.deflate_ms, "exhaust")
+            ValveCommand(
+                first_deflate + k * self.deflate_spacing_ms, self.deflate_ms, Valve.EXHAUST
+            )
             for k in range(self.deflate_pulses)
         )
         return (inflate, *deflates)

@@ -27,7 +27,8 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from punctures.errors import InvalidInput
-from punctures.recorder.conditions import N_CHAMBERS, Condition, check_chamber
+from punctures.recorder.conditions import Condition, check_chamber
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.streams import EpisodeStream
 

@@ -238,7 +238,7 @@ class SessionWriter:
         v = stream.valves
         pv = msg.VALVE.empty(len(v))
         pv["chamber"] = v.chamber
-        pv["valve"] = v.valve.astype(np.uint8) + 1
+        pv["valve"] = msg.valve_to_proto(v.valve)
         pv["open"] = v.is_open
         vseq = np.arange(len(v), dtype=np.uint32)
         batch.add(self.ch_valves, v.t_ns, encode_messages(self.ch_valves, v.t_ns, vseq, _bytes(pv)))

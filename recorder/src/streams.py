@@ -16,18 +16,14 @@ import numpy as np
 from punctures.recorder.conditions import Condition
 from punctures.recorder.protocols import Protocol
 
-INLET = 0
-EXHAUST = 1
-VALVE_NAMES = ("inlet", "exhaust")
-
 
 @dataclass(frozen=True)
 class ValveEvents:
     """Valve switchings as the rig executed them (not as the host asked for them)."""
 
     t_ns: np.ndarray  # int64 (n,)
-    chamber: np.ndarray  # uint8 (n,), 1..7
-    valve: np.ndarray  # uint8 (n,), INLET or EXHAUST
+    chamber: np.ndarray  # uint8 (n,), 1..N_CHAMBERS
+    valve: np.ndarray  # uint8 (n,), a `kinds.Valve` code (INLET 0, EXHAUST 1)
     is_open: np.ndarray  # bool (n,), True when the valve opened
 
     def __len__(self) -> int:

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from punctures.errors import InvalidInput
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.viewer.model import Episode
 
 DIAMETER_TOLERANCE_MM = 1e-3
@@ -75,8 +76,8 @@ class EpisodeFilter:
 
 def check_filter(flt: EpisodeFilter) -> EpisodeFilter:
     for c in flt.chambers:
-        if not 1 <= c <= 7:
-            raise InvalidInput("--chamber", f"{c} is not a chamber; chambers are 1 to 7")
+        if not 1 <= c <= N_CHAMBERS:
+            raise InvalidInput("--chamber", f"{c} is not a chamber; chambers are 1 to {N_CHAMBERS}")
     for d in flt.diameters_mm:
         if d < 0:
             raise InvalidInput("--diameter", f"{d:g} mm is negative; 0 means no puncture")

@@ -12,8 +12,6 @@ from typing import Any
 
 import numpy as np
 
-VALVE_KINDS = ("inlet", "exhaust")
-
 
 @dataclass
 class Episode:

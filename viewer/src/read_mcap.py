@@ -15,13 +15,11 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.session_reader import SessionRead, decode_channel, read_session
 from punctures.viewer.model import Episode
 
-VALVE_KIND_OF_ENUM = {
-    msg.VALVE_ENUM["VALVE_INLET"]: "inlet",
-    msg.VALVE_ENUM["VALVE_EXHAUST"]: "exhaust",
-}
+VALVE_KIND_OF_ENUM = {n: v.label for v, n in msg.VALVE_PROTO.items()}
 
 
 def session_files(folder: Path) -> list[Path]:
@@ -90,7 +88,7 @@ def _episodes(session: SessionRead) -> tuple[list[Episode], int]:
     pressure = _sorted(session, fmt.TOPIC_PRESSURE)
     if pressure is not None:
         t_p, pch = pressure
-        n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", "7"))
+        n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", str(N_CHAMBERS)))
         p = decode_channel(pch, msg.pressure_layout(n_ch))
         o = np.argsort(t_p, kind="stable")
         t_p, p = t_p[o], p[o]

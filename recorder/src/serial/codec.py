@@ -12,9 +12,10 @@ import struct
 from binascii import crc_hqx
 from dataclasses import dataclass, field
 
+from punctures.recorder.kinds import N_CHAMBERS
+
 PROTO_VERSION = 1
 BAUD = 1_000_000
-N_CHAMBERS = 7
 FRAME_MAX_PAYLOAD = 64
 HEADER = 3
 CRC_BYTES = 2
@@ -100,7 +101,7 @@ CONFIG_FIELDS = (
 )
 
 _IMU = struct.Struct("<II6h")
-_PRESSURE = struct.Struct("<IIB7H")
+_PRESSURE = struct.Struct(f"<IIB{N_CHAMBERS}H")
 _FORCE = struct.Struct("<IIi")
 _VALVE = struct.Struct("<IBBBB")
 _EPISODE = struct.Struct("<QBB")

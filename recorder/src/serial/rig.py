@@ -35,7 +35,8 @@ import numpy as np
 import serial
 
 from punctures.errors import EXIT_DAMAGED, InvalidInput, PuncturesError
-from punctures.recorder.conditions import N_CHAMBERS, Condition
+from punctures.recorder.conditions import Condition
+from punctures.recorder.kinds import N_CHAMBERS, Valve
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.rig import Rig, RigDescription
 from punctures.recorder.serial import codec
@@ -213,7 +214,7 @@ class SerialRig(Rig):
         chamber = self.check_chamber(chamber)
         s = self.settings
         for k, c in enumerate(protocol.commands):
-            name = "inflate_ms" if c.valve == "inlet" else "deflate_ms"
+            name = "inflate_ms" if c.valve is Valve.INLET else "deflate_ms"
             if c.duration_ms > s.max_pulse_ms:
                 raise InvalidInput(
                     f"protocol.{name}",
@@ -276,7 +277,7 @@ class SerialRig(Rig):
                 link.episodes.clear()
             try:
                 for c in protocol.commands:
-                    valve = 0 if c.valve == "inlet" else 1
+                    valve = int(c.valve)  # the wire code (protocol.h) is the Valve value
                     self._command(
                         *codec.pulse(
                             chamber,

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from punctures.recorder.conditions import N_CHAMBERS, Condition
+from punctures.recorder.conditions import Condition
+from punctures.recorder.kinds import N_CHAMBERS, Valve
 from punctures.recorder.protocols import ValveCommand
 from punctures.recorder.rig import DLPF_BANDWIDTHS_HZ, EpisodeRequest, ImuConfig
 from punctures.recorder.sim import SimParams, SimulatedRig
@@ -29,7 +30,7 @@ from punctures.recorder.sim import imu as mpu
 from punctures.recorder.sim.physics import RigUnit
 
 IMU_RECORD = np.dtype([("tag", "u1"), ("t", "<u8"), ("v", "<i2", (6,))])
-PRESSURE_RECORD = np.dtype([("tag", "u1"), ("t", "<u8"), ("v", "<u2", (7,))])
+PRESSURE_RECORD = np.dtype([("tag", "u1"), ("t", "<u8"), ("v", "<u2", (N_CHAMBERS,))])
 FORCE_RECORD = np.dtype([("tag", "u1"), ("t", "<u8"), ("v", "<i4")])
 DISCARD_RECORD = np.dtype([("tag", "u1"), ("t", "<u8")])
 
@@ -149,9 +150,7 @@ class World:
             self._episodes += 1
         schedule = PulseSchedule(
             commands=tuple(
-                ValveCommand(
-                    (at - w.start_us) / 1000.0, dur / 1000.0, "inlet" if v == 0 else "exhaust"
-                )
+                ValveCommand((at - w.start_us) / 1000.0, dur / 1000.0, Valve(v))
                 for _, v, at, dur in sorted(pulses, key=lambda p: p[2])
             ),
             duration_ms=(w.end_us - w.start_us) / 1000.0,

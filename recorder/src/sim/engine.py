@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from punctures.recorder.kinds import Valve
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.sim.mechanics import (
     ChainGeometry,
@@ -127,12 +128,12 @@ class Integrator:
         inlet = [
             (c.start_ms * 1e-3, (c.start_ms + c.duration_ms) * 1e-3)
             for c in protocol.commands
-            if c.valve == "inlet"
+            if c.valve is Valve.INLET
         ]
         exhaust = [
             (c.start_ms * 1e-3, (c.start_ms + c.duration_ms) * 1e-3)
             for c in protocol.commands
-            if c.valve == "exhaust"
+            if c.valve is Valve.EXHAUST
         ]
         lag = dt / (pn.valve_time_constant_ms * 1e-3)
         vol_s = pn.manifold_volume_ml * 1e-6

@@ -15,8 +15,9 @@ from itertools import groupby
 import numpy as np
 
 from punctures.errors import InvalidInput
-from punctures.recorder.conditions import N_CHAMBERS, Condition
+from punctures.recorder.conditions import Condition
 from punctures.recorder.hold import HoldStream
+from punctures.recorder.kinds import N_CHAMBERS, Valve
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
 from punctures.recorder.sim import imu as mpu
@@ -25,8 +26,6 @@ from punctures.recorder.sim.engine import Integrator, RawTraces
 from punctures.recorder.sim.params import SimParams
 from punctures.recorder.sim.physics import BatchPhysics, RigUnit, sample_batch
 from punctures.recorder.streams import (
-    EXHAUST,
-    INLET,
     EpisodeStream,
     ForceSamples,
     ImuSamples,
@@ -377,7 +376,7 @@ def _switchings(
     """Valve events from the regulator's (N, K) commands: one per change of command
     (`before`: the commands in force when the hold started)."""
     times, chambers, kinds, opens = [], [], [], []
-    for kind, cmd, prev in ((INLET, inlet, before[0]), (EXHAUST, exhaust, before[1])):
+    for kind, cmd, prev in ((Valve.INLET, inlet, before[0]), (Valve.EXHAUST, exhaust, before[1])):
         change = np.diff(cmd.astype(np.int8), axis=0, prepend=prev.astype(np.int8)[None])
         n, c = np.nonzero(change)
         times.append(step_t[n])
@@ -404,7 +403,7 @@ def _valve_events(protocol: Protocol, chamber: int, start_ns: int) -> ValveEvent
     """The schedule as the rig's clock executes it: exact on the simulator's clock."""
     times, valves, opens = [], [], []
     for c in protocol.commands:
-        kind = INLET if c.valve == "inlet" else EXHAUST
+        kind = c.valve
         times += [
             start_ns + round(c.start_ms * 1e6),
             start_ns + round((c.start_ms + c.duration_ms) * 1e6),

@@ -1,0 +1,81 @@
+"""The names the toolkit decides by: the chambers, the valve kinds, the problem kinds.
+
+Why one module: each of these used to be written several times (the chamber count as a
+literal 7, the valve as "inlet" text, 0/1 codes and protobuf values, a scan problem as a
+sentence that callers searched for words). Code that must decide compares the members
+here; text for people is made from them, never parsed back. Only the standard library is
+imported, so any layer (the CLI's help, the viewer) can use it at no cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+
+N_CHAMBERS = 7
+"""Chambers of the actuator, numbered 1 to N_CHAMBERS as in the paper (Fig. 2)."""
+
+CHAMBERS: tuple[int, ...] = tuple(range(1, N_CHAMBERS + 1))
+"""Every chamber number, base to tip."""
+
+
+class Valve(IntEnum):
+    """One of a chamber's two solenoid valves (2-way, normally closed).
+
+    The value is the valve code everywhere it is an integer in memory or on the serial
+    wire: `streams.ValveEvents.valve` arrays (so they compare with members directly) and
+    the firmware's `VALVE_INLET 0u` / `VALVE_EXHAUST 1u` (protocol.h; a test compares
+    them). The other encodings are converted at their boundary, in one place each:
+
+    - the recording's protobuf enum `punctures.v1.Valve` (code + 1, since a proto3
+      enum's zero means unspecified): `messages.VALVE_PROTO`, `valve_to_proto`,
+      `valve_from_proto`;
+    - text (the split format's `valve_kind` column, the viewer's entity paths, a CSV
+      mapping's keys): `label` and `from_label`.
+    """
+
+    INLET = 0
+    EXHAUST = 1
+
+    @property
+    def label(self) -> str:
+        """'inlet' or 'exhaust': the valve as text files and people name it."""
+        return self.name.lower()
+
+    @classmethod
+    def from_label(cls, text: str) -> Valve:
+        """The valve named by `label` text; ValueError for any other text."""
+        for v in cls:
+            if v.label == text:
+                return v
+        raise ValueError(f"{text!r} is not a valve; valves are {', '.join(VALVE_LABELS)}")
+
+
+VALVE_LABELS: tuple[str, ...] = tuple(v.label for v in Valve)
+"""('inlet', 'exhaust'), indexed by valve code: `VALVE_LABELS[code]` is its label."""
+
+
+class ProblemKind(Enum):
+    """What a scanner of MCAP files (`mcap_reader.scan_mcap`, `datasets.mcap_scan`)
+    found wrong with a file. The kind is for code (`recordings check` tells a crash's
+    cut from damage by it); the `ScanProblem` text next to it is for people."""
+
+    NOT_MCAP = "not_mcap"  # no MCAP magic at the start
+    CUT = "cut"  # every record read is whole, but the summary and footer never came
+    TRUNCATED = "truncated"  # the last top-level record runs past the end of the file
+    BAD_FOOTER = "bad_footer"  # a footer without the closing magic after it
+    MALFORMED_RECORD = "malformed_record"  # a record's fields do not fit its length
+    CORRUPT_ATTACHMENT = "corrupt_attachment"  # an attachment fails its CRC
+    CORRUPT_CHUNK = "corrupt_chunk"  # a chunk cannot be decompressed or fails its CRC
+    CHUNK_RECORD_CUT = "chunk_record_cut"  # a record inside a readable chunk runs past it
+
+
+@dataclass(frozen=True)
+class ScanProblem:
+    """One problem a scan found: its kind, and a sentence saying where and what."""
+
+    kind: ProblemKind
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
