@@ -152,3 +152,19 @@ def test_cli_refuses_a_bad_plan_before_writing(tmp_path, capsys) -> None:
 def test_cli_unknown_plan_name(tmp_path, capsys) -> None:
     code, _, err = run_cli(["record", "paper-dataset9", "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "neither a built-in plan" in err
+
+
+def test_every_chamber_is_accepted_and_messages_name_the_range() -> None:
+    from punctures.recorder.kinds import CHAMBERS
+
+    plan = parse_plan({"name": "p", "blocks": [{"chambers": list(CHAMBERS), "repetitions": 1}]})
+    assert [e.chamber for e in plan.episodes()] == list(CHAMBERS)
+    # the words people read stay those of a seven-chamber actuator
+    for block, named in (
+        ({"chambers": [], "repetitions": 1}, "expected at least one chamber, 1 to 7"),
+        ({"repetitions": 1}, "list the chambers to perturb (1 to 7)"),
+        ({"chambers": ["x"], "repetitions": 1}, "'x' is not a chamber number (1 to 7)"),
+    ):
+        with pytest.raises(PlanError) as err:
+            parse_plan({"name": "p", "blocks": [block]})
+        assert named in str(err.value)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import struct
 import sys
 from pathlib import Path
 
@@ -136,3 +137,77 @@ def test_a_damaged_chunk_mid_campaign_says_what_to_do(tmp_path, capsys) -> None:
     assert "missing between complete episodes" in report
     code, _, err = run_cli(["record", str(plan), "--out", str(out), "--resume"], capsys)
     assert code == 1 and "record it again into a new folder" in err
+
+
+def _chunks(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) of every top-level Chunk record of an MCAP file."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        op, ln = struct.unpack_from("<BQ", data, pos)
+        if op == 0x06:
+            out.append((pos, pos + 9 + ln))
+        pos += 9 + ln
+    return out
+
+
+def _variants(tmp_path: Path) -> dict[str, Path]:
+    """One recording cut three ways: inside its last chunk (truncated), just after it
+    (cut at a record boundary), and just after it with that chunk's data damaged."""
+    whole = tmp_path / "whole.mcap"
+    _write(whole, lambda s: s)
+    data = whole.read_bytes()
+    start, end = _chunks(data)[-1]
+    flipped = bytearray(data[:end])
+    flipped[start + 100] ^= 0xFF
+    out = {
+        "truncated": data[: (start + end) // 2],
+        "cut": data[:end],
+        "corrupt": bytes(flipped),
+    }
+    for name, content in out.items():
+        (tmp_path / f"{name}.mcap").write_bytes(content)
+    return {name: tmp_path / f"{name}.mcap" for name in out}
+
+
+def test_scanners_report_the_kind_of_problem(tmp_path) -> None:
+    from punctures.datasets.mcap_scan import McapStream
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_reader import scan_mcap
+
+    files = _variants(tmp_path)
+    # the recorder's scanner keeps the last problem; the datasets' lists them as found
+    expect = {
+        "truncated": (ProblemKind.TRUNCATED, [ProblemKind.TRUNCATED]),
+        "cut": (ProblemKind.CUT, [ProblemKind.CUT]),
+        "corrupt": (ProblemKind.CORRUPT_CHUNK, [ProblemKind.CUT, ProblemKind.CORRUPT_CHUNK]),
+    }
+    for name, path in files.items():
+        last, listed = expect[name]
+        scan = scan_mcap(path)
+        assert scan.problem is not None and scan.problem.kind is last, name
+        assert not scan.has_summary and scan.is_mcap
+        stream = McapStream(path)
+        for _ in stream:
+            pass
+        assert [p.kind for p in stream.facts.problems] == listed, name
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"hello world")
+    scan = scan_mcap(bad)
+    assert scan.problem is not None and scan.problem.kind is ProblemKind.NOT_MCAP
+    assert not scan.is_mcap
+
+
+def test_a_cut_file_is_not_damage_a_corrupt_one_is(tmp_path, capsys) -> None:
+    from punctures.recorder.check import check_file
+    from punctures.recorder.kinds import ProblemKind
+
+    files = _variants(tmp_path)
+    for name in ("truncated", "cut"):
+        report, s = check_file(files[name])
+        assert not report.whole and report.note == str(s.scan.problem)
+        assert report.problems == [], name  # the cut alone is no damage
+    report, s = check_file(files["corrupt"])
+    assert s.scan.problem is not None and s.scan.problem.kind is ProblemKind.CORRUPT_CHUNK
+    assert not report.whole and report.problems == [report.note] == [s.scan.problem.text]
+    code, out, _ = run_cli(["recordings", "check", str(files["corrupt"])], capsys)
+    assert code == 1 and s.scan.problem.text in out.split("DAMAGED:")[1]

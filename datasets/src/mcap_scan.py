@@ -20,7 +20,8 @@ are, records are located without a Python loop per message:
 
 Messages come back per channel as (log time, sequence, payload matrix) numpy arrays,
 ready for `messages.FixedLayout.decode`. Damage (a cut record, a chunk failing its CRC or
-decompression) is reported in `ScanProblem`s and the walk goes on where it can.
+decompression) is reported in `kinds.ScanProblem`s (a kind for code, a sentence for
+people) and the walk goes on where it can.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from punctures.recorder import mcap_format as fmt
+from punctures.recorder.kinds import ProblemKind, ScanProblem
 from punctures.recorder.mcap_reader import ChannelMessages
 
 READ_BLOCK = 1 << 20  # bytes hashed per read when skipping
@@ -61,7 +63,7 @@ class FileFacts:
     schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     attachments: dict[str, bytes] = field(default_factory=dict)
-    problems: list[str] = field(default_factory=list)
+    problems: list[ScanProblem] = field(default_factory=list)
     chunks: int = 0
     complete: bool = False  # Data End, summary and footer were all found
     sha256: str = ""  # of the whole file, set when the walk has read it to the end
@@ -121,7 +123,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "zstd":
         return _zstd().decompress(data, max_output_size=size)
     if compression == "lz4":
-        import lz4.frame
+        import lz4.frame  # type: ignore[import-untyped]  # lz4 ships no type hints
 
         return lz4.frame.decompress(data)
     raise ValueError(f"unknown chunk compression {compression!r}")
@@ -305,7 +307,9 @@ class McapStream:
     def _walk(self, r: _HashingReader) -> Iterator[dict[int, ChannelMessages]]:
         facts = self.facts
         if r.read(8) != fmt.MAGIC:
-            facts.problems.append("not an MCAP file (no magic at the start)")
+            facts.problems.append(
+                ScanProblem(ProblemKind.NOT_MCAP, "not an MCAP file (no magic at the start)")
+            )
             return
         pending: tuple[bytes, int] | None = None  # a chunk waiting for its message indexes
         index_offsets: list[np.ndarray] = []
@@ -316,12 +320,19 @@ class McapStream:
             head = r.read(9)
             if len(head) < 9:
                 facts.problems.append(
-                    "file ends without its summary and footer (recording was cut)"
+                    ScanProblem(
+                        ProblemKind.CUT,
+                        "file ends without its summary and footer (recording was cut)",
+                    )
                 )
                 break
             op, ln = struct.unpack("<BQ", head)
             if ln > facts.size - r.pos:
-                facts.problems.append(f"record at byte {start} is cut off (file truncated)")
+                facts.problems.append(
+                    ScanProblem(
+                        ProblemKind.TRUNCATED, f"record at byte {start} is cut off (file truncated)"
+                    )
+                )
                 break
             if op == fmt.OP_MESSAGE_INDEX and pending is not None and not in_summary:
                 body = r.read(ln)
@@ -344,7 +355,11 @@ class McapStream:
                 if r.read(8) == fmt.MAGIC:
                     facts.complete = True
                 else:
-                    facts.problems.append("footer is not followed by the closing magic")
+                    facts.problems.append(
+                        ScanProblem(
+                            ProblemKind.BAD_FOOTER, "footer is not followed by the closing magic"
+                        )
+                    )
                 break
             body = r.read(ln)
             if in_summary:
@@ -352,7 +367,11 @@ class McapStream:
             try:
                 self._top_record(op, body)
             except (struct.error, ValueError, UnicodeDecodeError) as err:
-                facts.problems.append(f"malformed record at byte {start}: {err}")
+                facts.problems.append(
+                    ScanProblem(
+                        ProblemKind.MALFORMED_RECORD, f"malformed record at byte {start}: {err}"
+                    )
+                )
         if pending is not None:
             batch.add(self._chunk(*pending, index_offsets))
         yield from batch.flush(self)
@@ -383,7 +402,11 @@ class McapStream:
             data = bytes(body[pos + 8 : pos + 8 + n])
             (crc,) = struct.unpack_from("<I", body, pos + 8 + n)
             if crc and crc != zlib.crc32(body[: pos + 8 + n]):
-                facts.problems.append(f"attachment {name!r} fails its CRC")
+                facts.problems.append(
+                    ScanProblem(
+                        ProblemKind.CORRUPT_ATTACHMENT, f"attachment {name!r} fails its CRC"
+                    )
+                )
             else:
                 facts.attachments[name] = data
 
@@ -398,10 +421,18 @@ class McapStream:
             data = body[pos + 8 : pos + 8 + clen]
             inner = _decompress(compression, data, usize)
         except Exception as err:  # any codec error is damage of this one chunk
-            facts.problems.append(f"chunk at byte {start} cannot be read: {err}")
+            facts.problems.append(
+                ScanProblem(
+                    ProblemKind.CORRUPT_CHUNK, f"chunk at byte {start} cannot be read: {err}"
+                )
+            )
             return None
         if ucrc and zlib.crc32(inner) != ucrc:
-            facts.problems.append(f"chunk at byte {start} fails its CRC (damaged data)")
+            facts.problems.append(
+                ScanProblem(
+                    ProblemKind.CORRUPT_CHUNK, f"chunk at byte {start} fails its CRC (damaged data)"
+                )
+            )
             return None
         facts.chunks += 1
         found: tuple[np.ndarray, np.ndarray] | None = None
@@ -424,7 +455,9 @@ class McapStream:
         try:
             msgs, other = _walk_records(inner)
         except ValueError as err:
-            self.facts.problems.append(f"chunk at byte {start}: {err}")
+            self.facts.problems.append(
+                ScanProblem(ProblemKind.CHUNK_RECORD_CUT, f"chunk at byte {start}: {err}")
+            )
             return None
         for op, pos, ln in other:
             self._top_record(op, inner[pos + 9 : pos + 9 + ln])

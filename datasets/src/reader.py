@@ -283,7 +283,7 @@ def read_session(path: Path, report: ReadReport, source: str) -> Iterator[Episod
         )
     file_report.sha256 = facts.sha256
     file_report.complete = facts.complete
-    file_report.problems += facts.problems
+    file_report.problems += [p.text for p in facts.problems]
     file_report.campaign = session.get("campaign", "")
     file_report.campaign_id = session.get("campaign_id", "")
     if not labelled and not facts.problems:

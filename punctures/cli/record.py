@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -70,11 +71,12 @@ def record(
         limit=limit,
         progress=sys.stderr,
     )
-    summary = {
+    complete = result.done_before + result.recorded
+    summary: dict[str, Any] = {
         "folder": str(result.folder),
         "session_file": str(result.session_file) if result.session_file else None,
         "planned": result.planned,
-        "complete": result.done_before + result.recorded,
+        "complete": complete,
         "recorded_now": result.recorded,
         "interrupted": result.interrupted,
         "imu_messages": result.imu_messages,
@@ -85,9 +87,9 @@ def record(
     if json:
         echo_json(summary)
     else:
-        left = result.planned - summary["complete"]
+        left = result.planned - complete
         typer.echo(
-            f"{summary['complete']} of {result.planned} episodes complete in {result.folder}"
+            f"{complete} of {result.planned} episodes complete in {result.folder}"
             + (f"; {left} left, continue with --resume" if left else "")
         )
     if result.interrupted:

@@ -21,9 +21,15 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder.campaign_dir import MANIFEST, read_manifest, session_files
+from punctures.recorder.kinds import ProblemKind
 from punctures.recorder.session_reader import SessionRead, read_session
 
 GAP_FACTOR = 1.5  # an IMU interval longer than this many periods inside an episode is a gap
+# Scan problems that a file cut by a crash shows, and so are not damage by themselves when
+# the file has no summary: it ends early, or its last record is cut off. A record cut off
+# inside a chunk is counted with them, as the text rule this replaces ("cut" in the
+# sentence) did.
+CUT_KINDS = frozenset({ProblemKind.CUT, ProblemKind.TRUNCATED, ProblemKind.CHUNK_RECORD_CUT})
 
 
 @dataclass
@@ -101,10 +107,8 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
     s = read_session(path)
     scan = s.scan
     problems = list(s.problems)
-    if (scan.problem and scan.has_summary) or (
-        scan.problem and "cut" not in scan.problem and "truncated" not in scan.problem
-    ):
-        problems.append(scan.problem)
+    if scan.problem is not None and (scan.has_summary or scan.problem.kind not in CUT_KINDS):
+        problems.append(scan.problem.text)
     if fmt.METADATA_SESSION not in scan.metadata and scan.size > 8:
         problems.append("no punctures.session metadata: not a punctures recording")
     starts = np.array([e.labels["start_ns"] for e in s.episodes], np.int64)
@@ -163,7 +167,7 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
     report = FileReport(
         file=str(path),
         whole=scan.has_summary,
-        note=scan.problem,
+        note=scan.problem.text if scan.problem is not None else None,
         episodes_complete=[e.episode_id for e in s.episodes if e.complete],
         episodes_incomplete=incomplete,
         episodes_flagged=flagged,
@@ -199,12 +203,12 @@ def check_path(path: str | Path) -> CheckReport:
     p = Path(path)
     if p.is_file():
         report, _ = check_file(p)
-        damaged = [f"{p.name}: {x}" for x in report.problems]
-        damaged += [
+        in_file = [f"{p.name}: {x}" for x in report.problems]
+        in_file += [
             f"{p.name}: episode {i} is damaged: {why}"
             for i, why in report.episodes_incomplete.items()
         ]
-        return CheckReport(str(p), [report], None, damaged)
+        return CheckReport(str(p), [report], None, in_file)
     if not p.is_dir():
         raise InvalidInput(
             "PATH", f"{p} does not exist; give a session .mcap file or a campaign folder"
@@ -288,9 +292,9 @@ def format_report(r: CheckReport) -> str:
             lines.append(f"  episode {i} incomplete: {why}")
         for i, why in f.episodes_flagged.items():
             lines.append(f"  episode {i} flagged by the rig: {why}")
-        for topic, c in f.channels.items():
+        for topic, ch in f.channels.items():
             lines.append(
-                f"  {topic}: {c.messages} messages, {c.dropped} dropped, {c.duplicated} duplicated"
+                f"  {topic}: {ch.messages} messages, {ch.dropped} dropped, {ch.duplicated} duplicated"
             )
         if f.imu_rate_hz:
             lines.append(

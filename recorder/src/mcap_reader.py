@@ -2,7 +2,7 @@
 
 A recording cut by a crash has no summary section, so index-based readers refuse it; this
 scanner walks the records from the start, keeps every whole record, and says where and
-why it stopped. Messages come back per channel as numpy arrays (log time, sequence and,
+why it stopped (a `kinds.ScanProblem`: its kind for code, a sentence for people). Messages come back per channel as numpy arrays (log time, sequence and,
 when a channel's payloads all have one size, an (n, size) uint8 payload matrix), which is
 what a vectorised decoder of the fixed-layout messages (`messages.FixedLayout.decode`)
 needs. It reads any MCAP file (unknown opcodes are skipped, zstd/lz4/uncompressed chunks),
@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from punctures.recorder import mcap_format as fmt
+from punctures.recorder.kinds import ProblemKind, ScanProblem
 
 
 @dataclass
@@ -69,8 +70,12 @@ class McapScan:
     chunks: int = 0
     has_summary: bool = False  # Data End, summary and Footer were all found
     readable_bytes: int = 0  # end of the last whole record
-    problem: str | None = None  # why the scan stopped early or skipped data
-    is_mcap: bool = True  # False: the file does not start with the MCAP magic
+    problem: ScanProblem | None = None  # why the scan stopped early or skipped data (last)
+
+    @property
+    def is_mcap(self) -> bool:
+        """False when the file does not start with the MCAP magic."""
+        return self.problem is None or self.problem.kind is not ProblemKind.NOT_MCAP
 
     def topic(self, topic: str) -> ChannelMessages | None:
         for cid, ch in self.channels.items():
@@ -102,22 +107,22 @@ class _Cursor:
         self.pos += 8
         return v
 
-    def bytes(self, n: int) -> bytes:
+    def blob(self, n: int) -> bytes:
         if self.pos + n > len(self.buf):
             raise ValueError("field runs past its record")
         v = bytes(self.buf[self.pos : self.pos + n])
         self.pos += n
         return v
 
-    def str(self) -> str:
-        return self.bytes(self.u32()).decode("utf-8")
+    def text(self) -> str:
+        return self.blob(self.u32()).decode("utf-8")
 
     def str_map(self) -> dict[str, str]:
         end = self.pos + 4 + self.u32()
         out: dict[str, str] = {}
         while self.pos < end:
-            key = self.str()
-            out[key] = self.str()
+            key = self.text()
+            out[key] = self.text()
         return out
 
 
@@ -129,7 +134,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == "lz4":
-        import lz4.frame
+        import lz4.frame  # type: ignore[import-untyped]  # lz4 ships no type hints
 
         return lz4.frame.decompress(data)
     raise ValueError(f"unknown chunk compression {compression!r}")
@@ -170,11 +175,10 @@ class _Collector:
             log = np.concatenate([p[0] for p in parts])
             seq = np.concatenate([p[1] for p in parts])
             mats = [p[2] for p in parts]
-            if (
-                all(isinstance(m, np.ndarray) for m in mats)
-                and len({m.shape[1] for m in mats}) == 1
-            ):  # type: ignore[union-attr]
-                payloads: np.ndarray | list[bytes] = np.concatenate(mats)  # type: ignore[arg-type]
+            arrays = [m for m in mats if isinstance(m, np.ndarray)]
+            payloads: np.ndarray | list[bytes]
+            if len(arrays) == len(mats) and len({m.shape[1] for m in arrays}) == 1:
+                payloads = np.concatenate(arrays)
             else:
                 payloads = []
                 for m in mats:
@@ -196,9 +200,14 @@ def _walk(buf: bytes, start: int, end: int, scan: McapScan, col: _Collector, top
             body = pos + 9
             if body + ln > end:
                 scan.problem = (
-                    f"record at byte {pos} is cut off (file truncated)"
+                    ScanProblem(
+                        ProblemKind.TRUNCATED, f"record at byte {pos} is cut off (file truncated)"
+                    )
                     if top
-                    else (f"a record inside the chunk at byte {pos} is cut off")
+                    else ScanProblem(
+                        ProblemKind.CHUNK_RECORD_CUT,
+                        f"a record inside the chunk at byte {pos} is cut off",
+                    )
                 )
                 break
             if op == fmt.OP_MESSAGE and not in_summary:
@@ -211,50 +220,59 @@ def _walk(buf: bytes, start: int, end: int, scan: McapScan, col: _Collector, top
                     if buf[body + ln : body + ln + 8] == fmt.MAGIC:
                         scan.has_summary = True
                     else:
-                        scan.problem = "footer is not followed by the closing magic"
+                        scan.problem = ScanProblem(
+                            ProblemKind.BAD_FOOTER, "footer is not followed by the closing magic"
+                        )
                     pos = body + ln
                     break
             elif op == fmt.OP_HEADER:
                 c = _Cursor(buf, body)
-                c.str()
-                scan.library = c.str()
+                c.text()
+                scan.library = c.text()
             elif op == fmt.OP_SCHEMA:
                 c = _Cursor(buf, body)
                 sid = c.u16()
-                name, encoding = c.str(), c.str()
-                scan.schemas[sid] = Schema(sid, name, encoding, c.bytes(c.u32()))
+                name, encoding = c.text(), c.text()
+                scan.schemas[sid] = Schema(sid, name, encoding, c.blob(c.u32()))
             elif op == fmt.OP_CHANNEL:
                 c = _Cursor(buf, body)
                 cid, sid = c.u16(), c.u16()
-                topic, enc = c.str(), c.str()
+                topic, enc = c.text(), c.text()
                 scan.channels[cid] = Channel(cid, sid, topic, enc, c.str_map())
             elif op == fmt.OP_METADATA:
                 c = _Cursor(buf, body)
-                name = c.str()
+                name = c.text()
                 scan.metadata[name] = c.str_map()
             elif op == fmt.OP_ATTACHMENT:
                 c = _Cursor(buf, body)
                 c.u64(), c.u64()
-                name, media = c.str(), c.str()
-                data = c.bytes(c.u64())
+                name, media = c.text(), c.text()
+                data = c.blob(c.u64())
                 (crc,) = struct.unpack_from("<I", buf, c.pos)
                 if crc and crc != zlib.crc32(buf[body : c.pos]):
-                    scan.problem = f"attachment {name!r} fails its CRC"
+                    scan.problem = ScanProblem(
+                        ProblemKind.CORRUPT_ATTACHMENT, f"attachment {name!r} fails its CRC"
+                    )
                 else:
                     scan.attachments[name] = (media, data)
             elif op == fmt.OP_CHUNK and top:
                 c = _Cursor(buf, body)
                 c.u64(), c.u64()
                 usize, ucrc = c.u64(), c.u32()
-                compression = c.str()
-                data = c.bytes(c.u64())
+                compression = c.text()
+                data = c.blob(c.u64())
                 try:
                     inner = _decompress(compression, data, usize)
                 except Exception as err:  # any codec error is damage of this chunk
-                    scan.problem = f"chunk at byte {pos} cannot be decompressed: {err}"
+                    scan.problem = ScanProblem(
+                        ProblemKind.CORRUPT_CHUNK,
+                        f"chunk at byte {pos} cannot be decompressed: {err}",
+                    )
                     inner = None
                 if inner is not None and ucrc and zlib.crc32(inner) != ucrc:
-                    scan.problem = f"chunk at byte {pos} fails its CRC"
+                    scan.problem = ScanProblem(
+                        ProblemKind.CORRUPT_CHUNK, f"chunk at byte {pos} fails its CRC"
+                    )
                     inner = None
                 if inner is not None:
                     _walk(inner, 0, len(inner), scan, col, top=False)
@@ -263,7 +281,9 @@ def _walk(buf: bytes, start: int, end: int, scan: McapScan, col: _Collector, top
                 in_summary = True
             pos = body + ln
     except (struct.error, ValueError, UnicodeDecodeError) as err:
-        scan.problem = f"malformed record at byte {pos}: {err}"
+        scan.problem = ScanProblem(
+            ProblemKind.MALFORMED_RECORD, f"malformed record at byte {pos}: {err}"
+        )
     col.add_buffer(buf, offsets, lengths, chans)
     return pos
 
@@ -274,12 +294,13 @@ def scan_mcap(path: str | Path) -> McapScan:
     buf = p.read_bytes()
     scan = McapScan(path=p, size=len(buf))
     if buf[:8] != fmt.MAGIC:
-        scan.problem = "not an MCAP file (no magic at the start)"
-        scan.is_mcap = False
+        scan.problem = ScanProblem(ProblemKind.NOT_MCAP, "not an MCAP file (no magic at the start)")
         return scan
     col = _Collector()
     scan.readable_bytes = _walk(buf, 8, len(buf), scan, col, top=True)
     scan.messages = col.finish()
     if not scan.has_summary and scan.problem is None:
-        scan.problem = "file ends without its summary and footer (recording was cut)"
+        scan.problem = ScanProblem(
+            ProblemKind.CUT, "file ends without its summary and footer (recording was cut)"
+        )
     return scan
