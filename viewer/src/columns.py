@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
+from punctures.recorder.kinds import Valve
 from punctures.viewer import paths as vp
 from punctures.viewer.model import Episode, Report, ScoreSeries, SeveritySeries
 
@@ -51,7 +52,7 @@ def log_episode(rec: rr.RecordingStream, ep: Episode) -> None:
             _series(rec, path, f"{sym}{axis} ({unit}) {ep.label}", color, widths=[1.0])
             rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=data[:, i]))
     for chamber in sorted(set(ep.valve_chamber.tolist())):
-        for kind, vcolor in (("inlet", INLET), ("exhaust", EXHAUST)):
+        for kind, vcolor in ((Valve.INLET.label, INLET), (Valve.EXHAUST.label, EXHAUST)):
             m = (ep.valve_chamber == chamber) & (ep.valve_kind == kind)
             if not m.any():
                 continue
