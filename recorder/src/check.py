@@ -25,10 +25,9 @@ from punctures.recorder.kinds import ProblemKind
 from punctures.recorder.session_reader import SessionRead, read_session
 
 GAP_FACTOR = 1.5  # an IMU interval longer than this many periods inside an episode is a gap
-# Scan problems that a file cut by a crash shows, and so are not damage by themselves when
-# the file has no summary: it ends early, or its last record is cut off. A record cut off
-# inside a chunk is counted with them, as the text rule this replaces ("cut" in the
-# sentence) did.
+# Scan problems a file cut by a crash shows, so not damage by themselves when the file has
+# no summary: it ends early, or its last record is cut off. A record cut off inside a
+# chunk has always been counted with them here.
 CUT_KINDS = frozenset({ProblemKind.CUT, ProblemKind.TRUNCATED, ProblemKind.CHUNK_RECORD_CUT})
 
 

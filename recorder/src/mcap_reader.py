@@ -2,11 +2,12 @@
 
 A recording cut by a crash has no summary section, so index-based readers refuse it; this
 scanner walks the records from the start, keeps every whole record, and says where and
-why it stopped (a `kinds.ScanProblem`: its kind for code, a sentence for people). Messages come back per channel as numpy arrays (log time, sequence and,
-when a channel's payloads all have one size, an (n, size) uint8 payload matrix), which is
-what a vectorised decoder of the fixed-layout messages (`messages.FixedLayout.decode`)
-needs. It reads any MCAP file (unknown opcodes are skipped, zstd/lz4/uncompressed chunks),
-not only ours.
+why it stopped (a `kinds.ScanProblem`: its kind for code, a sentence for people).
+Messages come back per channel as numpy arrays (log time, sequence and, when a channel's
+payloads all have one size, an (n, size) uint8 payload matrix), which is what a
+vectorised decoder of the fixed-layout messages (`messages.FixedLayout.decode`) needs.
+It reads any MCAP file (unknown opcodes are skipped, zstd/lz4/uncompressed chunks), not
+only ours.
 """
 
 from __future__ import annotations
