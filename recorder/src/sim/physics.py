@@ -38,7 +38,9 @@ class RigUnit:
     def sample(cls, params: SimParams, n_chambers: int, rng: np.random.Generator) -> RigUnit:
         pn, me, va = params.pneumatics, params.mechanics, params.variation
 
-        def spread(nominal: float, cv: float, shape: tuple[int, ...] = (n_chambers,)) -> np.ndarray:
+        def spread(
+            nominal: np.ndarray | float, cv: float, shape: tuple[int, ...] = (n_chambers,)
+        ) -> np.ndarray:
             # Lognormal keeps physical quantities positive for any cv.
             return nominal * np.exp(cv * rng.standard_normal(shape) - cv**2 / 2)
 
@@ -102,62 +104,93 @@ def sample_batch(
     rngs: Sequence[np.random.Generator],
     campaign_time_s: Sequence[float],
 ) -> BatchPhysics:
-    """Draw each episode's variation from its own generator and stack the batch."""
-    va, me = params.variation, params.mechanics
-    k = len(unit.volume_m3)
+    """Draw each episode's variation from its own generator and stack the batch.
+
+    The draws of one episode are made in a fixed order (pneumatic start, elasticity,
+    valve jitter, contact and motion): changing it changes every simulated episode.
+    """
     rows: dict[str, list[np.ndarray]] = {}
-
-    def put(name: str, value: np.ndarray | float) -> None:
-        rows.setdefault(name, []).append(np.asarray(value))
-
     for chamber, condition, rng in zip(chambers, conditions, rngs, strict=True):
         i = chamber - 1
-        # Timed filling reaches the nominal pressure only approximately; a punctured
-        # chamber cannot hold it and has leaked to ambient before the episode starts.
-        p0 = 1e3 * (
-            nominal_pressure_kpa
-            + va.pressure_episode_std_kpa * rng.standard_normal()
-            + va.pressure_chamber_std_kpa * rng.standard_normal(k)
-        )
-        diameters = np.array([condition.diameter_mm(c + 1) for c in range(k)])
-        p0 = np.where(diameters > 0, 0.0, p0)
-        put("test_index", i)
-        put("p0_gauge_pa", p0)
-        put("puncture_cda_m2", params.pneumatics.puncture_cd * circle_area_m2(diameters))
-        put(
-            "supply_gauge_pa",
-            1e3 * params.pneumatics.pump_stall_kpa * 0.95
-            + 1e3 * va.supply_std_kpa * rng.standard_normal(),
-        )
-        put("volume_m3", unit.volume_m3)
-        put("compliance_m3_per_pa", unit.compliance_m3_per_pa)
-        put("moment_nm_per_pa", unit.moment_nm_per_pa)
-        put(
-            "stiffness_nm_per_rad",
-            unit.stiffness_nm_per_rad * (1 + va.stiffness_episode_cv * rng.standard_normal()),
-        )
-        put("damping_s", me.damping_s * np.exp(va.damping_episode_cv * rng.standard_normal()))
-        put("inlet_cda_m2", unit.inlet_cda_m2[i])
-        put("exhaust_cda_m2", unit.exhaust_cda_m2[i])
-        jitter = 1e-3 * va.valve_jitter_ms * rng.standard_normal(4)
-        put(
-            "inlet_delay_s",
-            np.maximum(
-                [unit.open_delay_s[i, 0] + jitter[0], unit.close_delay_s[i, 0] + jitter[1]], 0.0
-            ),
-        )
-        put(
-            "exhaust_delay_s",
-            np.maximum(
-                [unit.open_delay_s[i, 1] + jitter[2], unit.close_delay_s[i, 1] + jitter[3]], 0.0
-            ),
-        )
-        put("contact", condition.contact)
-        put(
-            "contact_preload_m",
-            1e-3
-            * max(me.contact_preload_mm + va.contact_preload_std_mm * rng.standard_normal(), 0.0),
-        )
-        put("initial_velocity", va.initial_velocity_std_rad_s * rng.standard_normal(k))
+        episode = {
+            **_pneumatic_start(params, unit, i, condition, nominal_pressure_kpa, rng),
+            **_elasticity(params, unit, rng),
+            **_valves(params, unit, i, rng),
+            **_contact_and_motion(params, len(unit.volume_m3), condition, rng),
+        }
+        for name, value in episode.items():
+            rows.setdefault(name, []).append(np.asarray(value))
     rows["campaign_time_s"] = [np.asarray(t, dtype=float) for t in campaign_time_s]
     return BatchPhysics(**{name: np.stack(values) for name, values in rows.items()})
+
+
+Row = dict[str, np.ndarray | float | int | bool]
+
+
+def _pneumatic_start(
+    params: SimParams,
+    unit: RigUnit,
+    i: int,
+    condition: Condition,
+    nominal_pressure_kpa: float,
+    rng: np.random.Generator,
+) -> Row:
+    """Chamber and manifold pressures at the start, the chambers' gas volumes, the holes."""
+    va, k = params.variation, len(unit.volume_m3)
+    # Timed filling reaches the nominal pressure only approximately; a punctured
+    # chamber cannot hold it and has leaked to ambient before the episode starts.
+    p0 = 1e3 * (
+        nominal_pressure_kpa
+        + va.pressure_episode_std_kpa * rng.standard_normal()
+        + va.pressure_chamber_std_kpa * rng.standard_normal(k)
+    )
+    diameters = np.array([condition.diameter_mm(c + 1) for c in range(k)])
+    p0 = np.where(diameters > 0, 0.0, p0)
+    return {
+        "test_index": i,
+        "p0_gauge_pa": p0,
+        "puncture_cda_m2": params.pneumatics.puncture_cd * circle_area_m2(diameters),
+        "supply_gauge_pa": 1e3 * params.pneumatics.pump_stall_kpa * 0.95
+        + 1e3 * va.supply_std_kpa * rng.standard_normal(),
+        "volume_m3": unit.volume_m3,
+        "compliance_m3_per_pa": unit.compliance_m3_per_pa,
+    }
+
+
+def _elasticity(params: SimParams, unit: RigUnit, rng: np.random.Generator) -> Row:
+    """Bending moment per pressure, stiffness and damping of the episode."""
+    va, me = params.variation, params.mechanics
+    return {
+        "moment_nm_per_pa": unit.moment_nm_per_pa,
+        "stiffness_nm_per_rad": unit.stiffness_nm_per_rad
+        * (1 + va.stiffness_episode_cv * rng.standard_normal()),
+        "damping_s": me.damping_s * np.exp(va.damping_episode_cv * rng.standard_normal()),
+    }
+
+
+def _valves(params: SimParams, unit: RigUnit, i: int, rng: np.random.Generator) -> Row:
+    """The tested chamber's valves: their areas and their delays with this episode's jitter."""
+    jitter = 1e-3 * params.variation.valve_jitter_ms * rng.standard_normal(4)
+    return {
+        "inlet_cda_m2": unit.inlet_cda_m2[i],
+        "exhaust_cda_m2": unit.exhaust_cda_m2[i],
+        "inlet_delay_s": np.maximum(
+            [unit.open_delay_s[i, 0] + jitter[0], unit.close_delay_s[i, 0] + jitter[1]], 0.0
+        ),
+        "exhaust_delay_s": np.maximum(
+            [unit.open_delay_s[i, 1] + jitter[2], unit.close_delay_s[i, 1] + jitter[3]], 0.0
+        ),
+    }
+
+
+def _contact_and_motion(
+    params: SimParams, k: int, condition: Condition, rng: np.random.Generator
+) -> Row:
+    """Where the object is (when there is one) and how the chain is moving at the start."""
+    va, me = params.variation, params.mechanics
+    return {
+        "contact": condition.contact,
+        "contact_preload_m": 1e-3
+        * max(me.contact_preload_mm + va.contact_preload_std_mm * rng.standard_normal(), 0.0),
+        "initial_velocity": va.initial_velocity_std_rad_s * rng.standard_normal(k),
+    }

@@ -20,7 +20,7 @@ from punctures.recorder.hold import HoldStream
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
 from punctures.recorder.sim import imu as mpu
-from punctures.recorder.sim.closed_loop import ClosedLoopActuator, RegulatorParams
+from punctures.recorder.sim.closed_loop import ClosedLoopActuator, HoldTraces, RegulatorParams
 from punctures.recorder.sim.engine import Integrator, RawTraces
 from punctures.recorder.sim.params import SimParams
 from punctures.recorder.sim.physics import BatchPhysics, RigUnit, sample_batch
@@ -131,6 +131,33 @@ class SimulatedRig(Rig):
 
     def hold(self, targets_kpa: Sequence[float | None], duration_s: float) -> HoldStream:
         """Closed-loop pressure hold (`Rig.hold`; docs/simulator.md section 8)."""
+        targets, vent, duration_s = self._check_hold(targets_kpa, duration_s)
+        act = self._hold_actuator()
+        start_step = act.step
+        n_steps = max(1, round(duration_s * 1e3 / self.params.dt_ms))
+        before = (act.cmd_in.copy(), act.cmd_ex.copy())
+        traces = act.advance(targets, vent, n_steps)
+        start_ns = self.clock_ns
+        dt_ns = round(self.params.dt_ms * 1e6)
+        step_t = start_ns + dt_ns * np.arange(n_steps, dtype=np.int64)
+        pressure = self._hold_pressure(traces, start_step, step_t)
+        force = self._hold_force(traces, act.rng, duration_s, step_t) if self.force_sensor else None
+        valves = _switchings(traces.inlet_cmd, traces.exhaust_cmd, before, step_t)
+        self.clock_ns = start_ns + n_steps * dt_ns
+        return HoldStream(
+            start_ns=start_ns,
+            end_ns=self.clock_ns,
+            targets_kpa=tuple(None if v else float(t) for t, v in zip(targets, vent, strict=True)),
+            pressure=pressure,
+            force=force,
+            valves=valves,
+            info={"regulator": self.regulator.to_dict()},
+        )
+
+    def _check_hold(
+        self, targets_kpa: Sequence[float | None], duration_s: float
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """The hold's targets (kPa, 0 where vented), which chambers vent, and its duration."""
         stall = self.params.pneumatics.pump_stall_kpa
         if len(targets_kpa) != N_CHAMBERS:
             raise InvalidInput(
@@ -148,6 +175,11 @@ class SimulatedRig(Rig):
         duration_s = check_range(
             "duration_s", duration_s, 0.0, 600.0, low_inclusive=False, unit="s"
         )
+        return targets, vent, duration_s
+
+    def _hold_actuator(self) -> ClosedLoopActuator:
+        """The hold in progress, or a new one from the pre-inflated actuator (each hold
+        draws its noise from its own generator, `[seed, 2, n]`)."""
         if self._hold is None:
             self._hold = ClosedLoopActuator(
                 self._integrator,
@@ -159,16 +191,14 @@ class SimulatedRig(Rig):
                 np.random.default_rng([self.seed, 2, self._holds]),
             )
             self._holds += 1
-        act = self._hold
-        start_step = act.step
-        n_steps = max(1, round(duration_s * 1e3 / self.params.dt_ms))
-        before = (act.cmd_in.copy(), act.cmd_ex.copy())
-        traces = act.advance(targets, vent, n_steps)
-        start_ns = self.clock_ns
-        dt_ns = round(self.params.dt_ms * 1e6)
-        step_t = start_ns + dt_ns * np.arange(n_steps, dtype=np.int64)
+        return self._hold
 
+    def _hold_pressure(
+        self, traces: HoldTraces, start_step: int, step_t: np.ndarray
+    ) -> PressureSamples:
+        """The regulator's own pressure readings at the sensor's rate, as counts."""
         ps = self.params.pressure_sensor
+        n_steps = len(step_t)
         every = max(1, round(1e3 / (ps.rate_hz * self.params.dt_ms)))
         pick = np.flatnonzero((start_step + np.arange(n_steps)) % every == 0)
         counts = np.rint(traces.measured_kpa[pick] * ps.counts_per_kpa + ps.offset_counts)
@@ -180,33 +210,30 @@ class SimulatedRig(Rig):
             offset_counts=ps.offset_counts,
         )
         self._pressure_seq += len(pick)
+        return pressure
 
-        force = None
-        if self.force_sensor:
-            fs = self.params.force_sensor
-            t_rel = np.arange(0.0, duration_s, 1.0 / fs.rate_hz)
-            idx = np.minimum((t_rel * 1e3 / self.params.dt_ms).astype(np.int64), n_steps - 1)
-            newton = traces.force_n[idx] + fs.noise_n * act.rng.standard_normal(len(idx))
-            force = ForceSamples(
-                t_ns=step_t[idx],
-                seq=(self._force_seq + np.arange(len(idx))).astype(np.uint32),
-                counts=np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32),
-                scale_n=fs.newton_per_count,
-                offset_counts=fs.offset_counts,
-            )
-            self._force_seq += len(idx)
-
-        valves = _switchings(traces.inlet_cmd, traces.exhaust_cmd, before, step_t)
-        self.clock_ns = start_ns + n_steps * dt_ns
-        return HoldStream(
-            start_ns=start_ns,
-            end_ns=self.clock_ns,
-            targets_kpa=tuple(None if v else float(t) for t, v in zip(targets, vent, strict=True)),
-            pressure=pressure,
-            force=force,
-            valves=valves,
-            info={"regulator": self.regulator.to_dict()},
+    def _hold_force(
+        self,
+        traces: HoldTraces,
+        rng: np.random.Generator,
+        duration_s: float,
+        step_t: np.ndarray,
+    ) -> ForceSamples:
+        """The tip-force sensor over the hold, with its noise from the hold's generator."""
+        fs = self.params.force_sensor
+        n_steps = len(step_t)
+        t_rel = np.arange(0.0, duration_s, 1.0 / fs.rate_hz)
+        idx = np.minimum((t_rel * 1e3 / self.params.dt_ms).astype(np.int64), n_steps - 1)
+        newton = traces.force_n[idx] + fs.noise_n * rng.standard_normal(len(idx))
+        force = ForceSamples(
+            t_ns=step_t[idx],
+            seq=(self._force_seq + np.arange(len(idx))).astype(np.uint32),
+            counts=np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32),
+            scale_n=fs.newton_per_count,
+            offset_counts=fs.offset_counts,
         )
+        self._force_seq += len(idx)
+        return force
 
     def run(self, protocol: Protocol, chamber: int) -> EpisodeStream:
         return next(iter(self.run_many([EpisodeRequest(protocol, chamber, self._condition)])))
@@ -304,53 +331,15 @@ class SimulatedRig(Rig):
         i: int,
         rng: np.random.Generator,
     ) -> EpisodeStream:
-        period = round(1e9 / self.imu.rate_hz)
-        n_imu = len(accel)
-        imu = ImuSamples(
-            t_ns=start_ns + period * np.arange(n_imu, dtype=np.int64),
-            seq=(self._imu_seq + np.arange(n_imu)).astype(np.uint32),
-            accel_counts=accel,
-            gyro_counts=gyro,
-            accel_scale=mpu.accel_scale(self.imu),
-            gyro_scale=mpu.gyro_scale(self.imu),
-        )
-        self._imu_seq += n_imu
-
+        """Episode `i` of a batch as the rig reports it; its pressure noise, then its
+        force noise, come from its generator `rng` in that order."""
+        imu = self._imu_samples(start_ns, accel, gyro)
         pressure = None
         if self.pressure_sensors and protocol.record_pressure:
-            ps = self.params.pressure_sensor
-            t_rel = _sensor_times_ns(protocol, ps.rate_hz)
-            true_kpa = raw.pressure_pa[i, self._step_index(t_rel)] * 1e-3
-            kpa = true_kpa + ps.noise_kpa * rng.standard_normal(true_kpa.shape)
-            counts = np.clip(np.rint(kpa * ps.counts_per_kpa + ps.offset_counts), 0, 1023).astype(
-                np.uint16
-            )
-            n_p = len(counts)
-            pressure = PressureSamples(
-                t_ns=start_ns + t_rel,
-                seq=(self._pressure_seq + np.arange(n_p)).astype(np.uint32),
-                counts=counts,
-                scale_kpa=1.0 / ps.counts_per_kpa,
-                offset_counts=ps.offset_counts,
-            )
-            self._pressure_seq += n_p
-
+            pressure = self._pressure_samples(protocol, start_ns, raw.pressure_pa[i], rng)
         force = None
         if self.force_sensor and request.condition.contact:
-            fs = self.params.force_sensor
-            t_rel = _sensor_times_ns(protocol, fs.rate_hz)
-            true_n = raw.force_n[i, self._step_index(t_rel)]
-            newton = true_n + fs.noise_n * rng.standard_normal(true_n.shape)
-            n_f = len(newton)
-            force = ForceSamples(
-                t_ns=start_ns + t_rel,
-                seq=(self._force_seq + np.arange(n_f)).astype(np.uint32),
-                counts=np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32),
-                scale_n=fs.newton_per_count,
-                offset_counts=fs.offset_counts,
-            )
-            self._force_seq += n_f
-
+            force = self._force_samples(protocol, start_ns, raw.force_n[i], rng)
         return EpisodeStream(
             protocol=protocol,
             chamber=request.chamber,
@@ -362,6 +351,61 @@ class SimulatedRig(Rig):
             pressure=pressure,
             force=force,
         )
+
+    def _imu_samples(self, start_ns: int, accel: np.ndarray, gyro: np.ndarray) -> ImuSamples:
+        period = round(1e9 / self.imu.rate_hz)
+        n_imu = len(accel)
+        imu = ImuSamples(
+            t_ns=start_ns + period * np.arange(n_imu, dtype=np.int64),
+            seq=(self._imu_seq + np.arange(n_imu)).astype(np.uint32),
+            accel_counts=accel,
+            gyro_counts=gyro,
+            accel_scale=mpu.accel_scale(self.imu),
+            gyro_scale=mpu.gyro_scale(self.imu),
+        )
+        self._imu_seq += n_imu
+        return imu
+
+    def _pressure_samples(
+        self, protocol: Protocol, start_ns: int, pressure_pa: np.ndarray, rng: np.random.Generator
+    ) -> PressureSamples:
+        """The chamber pressure sensors over one episode (`pressure_pa`: (N, K) per step)."""
+        ps = self.params.pressure_sensor
+        t_rel = _sensor_times_ns(protocol, ps.rate_hz)
+        true_kpa = pressure_pa[self._step_index(t_rel)] * 1e-3
+        kpa = true_kpa + ps.noise_kpa * rng.standard_normal(true_kpa.shape)
+        counts = np.clip(np.rint(kpa * ps.counts_per_kpa + ps.offset_counts), 0, 1023).astype(
+            np.uint16
+        )
+        n_p = len(counts)
+        pressure = PressureSamples(
+            t_ns=start_ns + t_rel,
+            seq=(self._pressure_seq + np.arange(n_p)).astype(np.uint32),
+            counts=counts,
+            scale_kpa=1.0 / ps.counts_per_kpa,
+            offset_counts=ps.offset_counts,
+        )
+        self._pressure_seq += n_p
+        return pressure
+
+    def _force_samples(
+        self, protocol: Protocol, start_ns: int, force_n: np.ndarray, rng: np.random.Generator
+    ) -> ForceSamples:
+        """The tip-force sensor over one episode (`force_n`: (N,) per step)."""
+        fs = self.params.force_sensor
+        t_rel = _sensor_times_ns(protocol, fs.rate_hz)
+        true_n = force_n[self._step_index(t_rel)]
+        newton = true_n + fs.noise_n * rng.standard_normal(true_n.shape)
+        n_f = len(newton)
+        force = ForceSamples(
+            t_ns=start_ns + t_rel,
+            seq=(self._force_seq + np.arange(n_f)).astype(np.uint32),
+            counts=np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32),
+            scale_n=fs.newton_per_count,
+            offset_counts=fs.offset_counts,
+        )
+        self._force_seq += n_f
+        return force
 
 
 def _diameters(condition: Condition) -> np.ndarray:
