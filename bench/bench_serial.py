@@ -4,7 +4,7 @@ link carries at 1 kHz.
 A synthetic device stream with the firmware's mix of telemetry (IMU at 1 kHz, pressure
 at 500 Hz, tip force at 80 Hz, status at 10 Hz, valve events) is fed to the host in
 serial-sized reads: first the frame parser alone (COBS + CRC), then the parser and the
-rig's filing of every frame (decoding and buffering, `SerialRig._file`), which is what
+link's filing of every frame (decoding and buffering, `Inbox.file`), which is what
 the reader thread does. Target (issue 4): at least 20,000 frames per second.
 """
 
@@ -15,7 +15,7 @@ import struct
 import time
 
 from punctures.recorder.serial import codec
-from punctures.recorder.serial.rig import SerialRig, _Link
+from punctures.recorder.serial.inbox import Inbox
 
 TARGET_FPS = 20_000.0
 SECONDS = 20  # of device output
@@ -49,20 +49,18 @@ def device_stream(seconds: int) -> tuple[bytes, int]:
 
 
 def _rate(data: bytes, filing: bool) -> float:
-    """Frames per second through the parser (and the rig's filing, with `filing`)."""
-    rig = SerialRig.__new__(SerialRig)  # the reader's code path, without a port
-    rig._link = _Link()
-    link = rig._link
+    """Frames per second through the parser (and the inbox's filing, with `filing`)."""
+    inbox = Inbox()  # the reader's code path, without a port
     start = time.perf_counter()
     n = 0
     for i in range(0, len(data), READ_BYTES):
-        frames = link.parser.feed(data[i : i + READ_BYTES])
+        frames = inbox.parser.feed(data[i : i + READ_BYTES])
         n += len(frames)
         if filing:
             for f in frames:
-                rig._file(f)
+                inbox.file(f)
     elapsed = time.perf_counter() - start
-    assert link.parser.bad_frames == 0 and link.lost_frames == 0
+    assert inbox.parser.bad_frames == 0 and inbox.lost_frames == 0
     return n / elapsed
 
 

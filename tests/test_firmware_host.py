@@ -20,7 +20,7 @@ from punctures.recorder.protocols import LOCALISATION, Protocol
 from punctures.recorder.rigs import open_rig
 from punctures.recorder.serial import codec
 from punctures.recorder.serial.emulator import Emulator
-from punctures.recorder.serial.rig import RigLost
+from punctures.recorder.serial.link import RigLost
 
 SHORT = Protocol(baseline_ms=100, delay_ms=200, tail_ms=100)
 

@@ -46,6 +46,10 @@ class ClockMap:
     def synced(self) -> bool:
         return bool(self._points)
 
+    @property
+    def sync_points(self) -> int:
+        return len(self._points)
+
     def _fit(self) -> None:
         pts = sorted(self._points)[: max(2, len(self._points) // 2)]  # the quickest half
         self.best_rtt_ns = pts[0][0]
@@ -76,5 +80,5 @@ class ClockMap:
             "offset_ns": self.offset_ns,
             "rate": self.rate,
             "best_round_trip_us": self.best_rtt_ns / 1000.0,
-            "sync_points": len(self._points),
+            "sync_points": self.sync_points,
         }
