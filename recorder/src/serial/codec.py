@@ -290,9 +290,13 @@ def decode_hello(body: bytes) -> Hello:
     cmd_seq, version = struct.unpack_from("<HH", body)
     if version != PROTO_VERSION or len(body) < _HELLO.size:
         return Hello(cmd_seq, version, 0, 0, 0, 0, 0, 0, 0, "")
-    fields = _HELLO.unpack_from(body)
-    name = body[_HELLO.size : _HELLO.size + fields[-1]].decode("ascii", "replace")
-    return Hello(*fields[:-1], firmware=name)
+    (_, _, n_chambers, caps, max_pulse, max_inflate, min_hb, max_hb, t_us, name_len) = (
+        _HELLO.unpack_from(body)
+    )
+    name = body[_HELLO.size : _HELLO.size + name_len].decode("ascii", "replace")
+    return Hello(
+        cmd_seq, version, n_chambers, caps, max_pulse, max_inflate, min_hb, max_hb, t_us, name
+    )
 
 
 def decode_imu(body: bytes) -> tuple[int, int, tuple[int, ...]]:

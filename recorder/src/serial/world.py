@@ -17,6 +17,7 @@ what lets the batch integrator serve a real-time stream.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +45,18 @@ class PulseSchedule:
     name: str = "emulated"
 
 
+@dataclass(frozen=True)
+class WindowSamples:
+    """A window's samples: device times (us) and values, per sensor."""
+
+    imu_t: np.ndarray
+    imu_v: np.ndarray
+    pressure_t: np.ndarray
+    pressure_v: np.ndarray
+    force_t: np.ndarray
+    force_v: np.ndarray
+
+
 @dataclass
 class Window:
     """One episode window and its samples, computed once the firmware announced it."""
@@ -51,16 +64,8 @@ class Window:
     chamber: int
     start_us: int
     end_us: int
-    imu_t: np.ndarray | None = None
-    imu_v: np.ndarray | None = None
-    pressure_t: np.ndarray | None = None
-    pressure_v: np.ndarray | None = None
-    force_t: np.ndarray | None = None
-    force_v: np.ndarray | None = None
-
-    @property
-    def ready(self) -> bool:
-        return self.imu_t is not None
+    # Set in one assignment once computed: the producing thread reads it without the lock.
+    samples: WindowSamples | None = None
 
 
 @dataclass
@@ -174,15 +179,23 @@ class World:
         )
         period = round(1e6 / cfg.rate_hz)
         n = accel.shape[1]
-        w.pressure_t, w.pressure_v = self._pressure(raw.pressure_pa[0], w.start_us, w.end_us, rng)
-        w.force_t, w.force_v = self._force(raw.force_n[0], w.start_us, w.end_us, rng)
-        w.imu_v = np.concatenate([accel[0], gyro[0]], axis=1)
-        w.imu_t = w.start_us + period * np.arange(n, dtype=np.int64)  # set last: marks ready
+        pressure_t, pressure_v = self._pressure(raw.pressure_pa[0], w.start_us, w.end_us, rng)
+        force_t, force_v = self._force(raw.force_n[0], w.start_us, w.end_us, rng)
+        w.samples = WindowSamples(
+            imu_t=w.start_us + period * np.arange(n, dtype=np.int64),
+            imu_v=np.concatenate([accel[0], gyro[0]], axis=1),
+            pressure_t=pressure_t,
+            pressure_v=pressure_v,
+            force_t=force_t,
+            force_v=force_v,
+        )
 
     def _steps(self, t_rel_us: np.ndarray, n_steps: int) -> np.ndarray:
         return np.minimum((t_rel_us / 1000.0 / self.params.dt_ms).astype(np.int64), n_steps - 1)
 
-    def _pressure(self, pa: np.ndarray, start: int, end: int, rng: np.random.Generator):
+    def _pressure(
+        self, pa: np.ndarray, start: int, end: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
         period = self.pressure_period_us or 2000
         t = np.arange(start, end, period, dtype=np.int64)
         ps = self.params.pressure_sensor
@@ -194,7 +207,9 @@ class World:
         )
         return t, counts
 
-    def _force(self, fn: np.ndarray, start: int, end: int, rng: np.random.Generator):
+    def _force(
+        self, fn: np.ndarray, start: int, end: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
         fs = self.params.force_sensor
         t = np.arange(start, end, round(1e6 / fs.rate_hz), dtype=np.int64)
         newton = fn[self._steps(t - start, len(fn))] + fs.noise_n * rng.standard_normal(len(t))
@@ -261,14 +276,14 @@ class World:
                     # grid before it ends with one shorter interval (outside any episode).
                     self.cursor_imu = w.start_us
                 continue
-            if w is None or not w.ready:
+            if w is None or (s := w.samples) is None:
                 break  # the window's samples are still being computed
-            sel = (w.imu_t >= self.cursor_imu) & (w.imu_t < min(until, w.end_us))
-            chunks.append(_records(IMU_RECORD, b"I", w.imu_t[sel], w.imu_v[sel]))
+            sel = (s.imu_t >= self.cursor_imu) & (s.imu_t < min(until, w.end_us))
+            chunks.append(_records(IMU_RECORD, b"I", s.imu_t[sel], s.imu_v[sel]))
             if until >= w.end_us:
                 self.cursor_imu = w.end_us
             else:
-                self.cursor_imu = int(w.imu_t[sel][-1]) + period if sel.any() else until
+                self.cursor_imu = int(s.imu_t[sel][-1]) + period if np.any(sel) else until
                 break
         return b"".join(chunks)
 
@@ -289,20 +304,29 @@ class World:
         )
         return _records(IMU_RECORD, b"I", t, np.concatenate([accel[0], gyro[0]], axis=1))
 
-    def _sensor_until(self, cursor: int, until: int, period: int, pick) -> tuple[bytes, int]:
+    def _sensor_until(
+        self,
+        cursor: int,
+        until: int,
+        period: int,
+        rest: Callable[[np.ndarray], bytes],
+        inside: Callable[[WindowSamples, int, int], bytes],
+    ) -> tuple[bytes, int]:
+        """Records of one sensor from `cursor` to `until`: `rest(t)` between windows,
+        `inside(samples, from_us, to_us)` inside one."""
         chunks = []
         while cursor < until:
             w, rest_end = self._blocking_window(cursor, until)
             if cursor < rest_end:
                 t = np.arange(cursor, rest_end, period, dtype=np.int64)
-                chunks.append(pick(None, t))
+                chunks.append(rest(t))
                 cursor = int(t[-1]) + period
                 if w is not None and cursor >= w.start_us:
                     cursor = w.start_us
                 continue
-            if w is None or not w.ready:
+            if w is None or (s := w.samples) is None:
                 break
-            chunks.append(pick(w, (cursor, min(until, w.end_us))))
+            chunks.append(inside(s, cursor, min(until, w.end_us)))
             if until >= w.end_us:
                 cursor = w.end_us
             else:
@@ -313,36 +337,36 @@ class World:
     def _pressure_until(self, until: int) -> bytes:
         ps = self.params.pressure_sensor
 
-        def pick(w: Window | None, t):
-            if w is None:
-                _, _, pa, _ = self._rest_state()
-                kpa = pa * 1e-3 + ps.noise_kpa * self._rest_rng.standard_normal(
-                    (len(t), N_CHAMBERS)
-                )
-                v = np.clip(np.rint(kpa * ps.counts_per_kpa + ps.offset_counts), 0, 1023)
-                return _records(PRESSURE_RECORD, b"P", t, v.astype(np.uint16))
-            sel = (w.pressure_t >= t[0]) & (w.pressure_t < t[1])
-            return _records(PRESSURE_RECORD, b"P", w.pressure_t[sel], w.pressure_v[sel])
+        def rest(t: np.ndarray) -> bytes:
+            _, _, pa, _ = self._rest_state()
+            kpa = pa * 1e-3 + ps.noise_kpa * self._rest_rng.standard_normal((len(t), N_CHAMBERS))
+            v = np.clip(np.rint(kpa * ps.counts_per_kpa + ps.offset_counts), 0, 1023)
+            return _records(PRESSURE_RECORD, b"P", t, v.astype(np.uint16))
+
+        def inside(s: WindowSamples, from_us: int, to_us: int) -> bytes:
+            sel = (s.pressure_t >= from_us) & (s.pressure_t < to_us)
+            return _records(PRESSURE_RECORD, b"P", s.pressure_t[sel], s.pressure_v[sel])
 
         data, self.cursor_pressure = self._sensor_until(
-            self.cursor_pressure, until, self.pressure_period_us, pick
+            self.cursor_pressure, until, self.pressure_period_us, rest, inside
         )
         return data
 
     def _force_until(self, until: int) -> bytes:
         fs = self.params.force_sensor
 
-        def pick(w: Window | None, t):
-            if w is None:
-                _, _, _, fn = self._rest_state()
-                newton = fn + fs.noise_n * self._rest_rng.standard_normal(len(t))
-                v = np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32)
-                return _records(FORCE_RECORD, b"F", t, v)
-            sel = (w.force_t >= t[0]) & (w.force_t < t[1])
-            return _records(FORCE_RECORD, b"F", w.force_t[sel], w.force_v[sel])
+        def rest(t: np.ndarray) -> bytes:
+            _, _, _, fn = self._rest_state()
+            newton = fn + fs.noise_n * self._rest_rng.standard_normal(len(t))
+            v = np.rint(newton / fs.newton_per_count + fs.offset_counts).astype(np.int32)
+            return _records(FORCE_RECORD, b"F", t, v)
+
+        def inside(s: WindowSamples, from_us: int, to_us: int) -> bytes:
+            sel = (s.force_t >= from_us) & (s.force_t < to_us)
+            return _records(FORCE_RECORD, b"F", s.force_t[sel], s.force_v[sel])
 
         data, self.cursor_force = self._sensor_until(
-            self.cursor_force, until, round(1e6 / fs.rate_hz), pick
+            self.cursor_force, until, round(1e6 / fs.rate_hz), rest, inside
         )
         return data
 
