@@ -189,7 +189,7 @@ def import_csv(
 ) -> None:
     """Convert CSV files recorded elsewhere into a campaign folder of MCAP recordings."""
     from punctures.datasets.csv_import import import_csv as do_import
-    from punctures.datasets.csv_import import load_mapping
+    from punctures.datasets.csv_mapping import load_mapping
 
     del catalog  # accepted like every datasets command; importing does not touch it
     result = do_import(load_mapping(mapping), out)

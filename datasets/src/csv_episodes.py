@@ -1,0 +1,223 @@
+"""CSV files to episodes, for `datasets import-csv`: reading, splitting, labels, streams.
+
+A file is one episode or, with an episodes column, many; each episode's labels come from
+its mapping's rules (`csv_mapping.LabelRule`) and its signals are converted to SI units.
+Signals are stored as integer counts with a fixed fine scale (1e-5 m/s^2, 1e-6 rad/s per
+count), so the SI values round-trip to that resolution.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from punctures.datasets.csv_mapping import LabelRule, Mapping
+from punctures.errors import InvalidInput
+from punctures.recorder.conditions import Condition
+from punctures.recorder.protocols import Protocol
+from punctures.recorder.streams import EXHAUST, INLET, EpisodeStream, ImuSamples, ValveEvents
+
+ACCEL_SCALE = 1e-5  # m/s^2 per count
+GYRO_SCALE = 1e-6  # rad/s per count
+
+
+@dataclass(frozen=True)
+class CsvEpisode:
+    """One episode read from a CSV file, before it becomes a stream."""
+
+    file: str  # the file's path below the mapping's root
+    labels: dict[str, Any]  # as the mapping's rules give them
+    signals: dict[str, np.ndarray]  # signal -> SI values
+    t_ns: np.ndarray  # sample times from the episode's first sample
+    valves: dict[str, np.ndarray] | None  # inlet, exhaust -> open per sample; None: nominal
+
+
+def episodes_of(mapping: Mapping, path: Path, rel: str) -> list[CsvEpisode]:
+    """The episodes of one CSV file (`rel`: its path below the mapping's root)."""
+    table = _read_csv(path)
+    n = len(next(iter(table.values()))) if table else 0
+    if n == 0:
+        raise InvalidInput(str(path), "the CSV file has no rows")
+    if mapping.episodes_column is None:
+        groups = [np.arange(n)]
+    else:
+        col = _column(table, mapping.episodes_column, path)
+        _, first = np.unique(col, return_index=True)
+        groups = [np.flatnonzero(col == col[i]) for i in sorted(first)]
+    out = []
+    for rows in groups:
+        labels = {k: _label(r, k, table, rows, rel, path) for k, r in mapping.labels.items()}
+        signals = {
+            s: _numeric(_column(table, c, path)[rows], c, path) * f
+            for s, (c, f) in mapping.columns.items()
+        }
+        t_ns = _times_ns(mapping, table, rows, path)
+        valves = None
+        if mapping.valves is not None:
+            valves = {
+                k: _numeric(_column(table, c, path)[rows], c, path) > 0.5
+                for k, c in mapping.valves.items()
+            }
+        out.append(CsvEpisode(rel, labels, signals, t_ns, valves))
+    return out
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    import pyarrow.csv as pacsv
+
+    try:
+        table = pacsv.read_csv(path)
+    except Exception as err:  # pyarrow raises ArrowInvalid and others for a bad CSV
+        raise InvalidInput(
+            str(path), f"not a readable CSV file: {str(err).splitlines()[0]}"
+        ) from None
+    return {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
+
+
+def _column(table: dict[str, np.ndarray], name: str, path: Path) -> np.ndarray:
+    if name not in table:
+        raise InvalidInput(str(path), f"column {name!r} not found; the file has {', '.join(table)}")
+    return table[name]
+
+
+def _numeric(values: np.ndarray, name: str, path: Path) -> np.ndarray:
+    try:
+        out = values.astype(np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInput(str(path), f"column {name!r} is not numeric") from None
+    if not np.all(np.isfinite(out)):
+        raise InvalidInput(str(path), f"column {name!r} has empty or non-finite values")
+    return out
+
+
+def _times_ns(
+    mapping: Mapping, table: dict[str, np.ndarray], rows: np.ndarray, path: Path
+) -> np.ndarray:
+    """Sample times of one episode in ns from its first sample."""
+    if mapping.time_column is not None:
+        t = _numeric(_column(table, mapping.time_column, path)[rows], mapping.time_column, path)
+        return np.rint((t - t[0]) * mapping.time_scale_ns).astype(np.int64)
+    assert mapping.rate_hz is not None  # load_mapping requires a time column or a rate
+    return np.rint(np.arange(len(rows)) * (1e9 / mapping.rate_hz)).astype(np.int64)
+
+
+def _label(
+    rule: LabelRule, key: str, table: dict[str, np.ndarray], rows: np.ndarray, rel: str, path: Path
+) -> Any:
+    if rule.column is not None:
+        values = _column(table, rule.column, path)[rows]
+        first = values[0]
+        if np.any(values != first):
+            raise InvalidInput(
+                str(path), f"label column {rule.column!r} changes within one episode"
+            )
+        value: Any = first.item() if hasattr(first, "item") else first
+    elif rule.path is not None:
+        m = re.search(rule.path, rel)
+        if not m:
+            raise InvalidInput(
+                str(path), f"labels.{key}: the path {rel!r} does not match {rule.path!r}"
+            )
+        value = m.group(1) if m.groups() else m.group(0)
+    else:
+        value = rule.value
+    if rule.map is not None:
+        if str(value) not in {str(k) for k in rule.map}:
+            raise InvalidInput(
+                str(path),
+                f"labels.{key}: {value!r} is not in its map ({', '.join(map(str, rule.map))})",
+            )
+        value = {str(k): v for k, v in rule.map.items()}[str(value)]
+    return value
+
+
+def condition_of(labels: dict[str, Any], where: str) -> tuple[int, Condition]:
+    """The chamber under test and the condition an episode's labels describe."""
+    try:
+        chamber = int(labels["chamber"])
+    except (TypeError, ValueError):
+        raise InvalidInput(where, f"chamber {labels['chamber']!r} is not a number 1-7") from None
+    state = str(labels["state"]).strip().lower()
+    if state not in ("working", "punctured"):
+        raise InvalidInput(
+            where, f"state {labels['state']!r} is not working or punctured (use labels.state.map)"
+        )
+    contact = labels.get("contact", False)
+    if isinstance(contact, str):
+        contact = contact.strip().lower() in ("1", "true", "yes")
+    if state == "punctured":
+        if "diameter_mm" not in labels:
+            raise InvalidInput(
+                where, "a punctured episode needs labels.diameter_mm (the hole size)"
+            )
+        d = float(labels["diameter_mm"])
+        return chamber, Condition(punctures={chamber: d}, contact=bool(contact))
+    return chamber, Condition(punctures={}, contact=bool(contact))
+
+
+def to_stream(
+    mapping: Mapping, ep: CsvEpisode, chamber: int, cond: Condition, clock: int
+) -> EpisodeStream:
+    """The episode as a rig would have reported it, starting at `clock` (ns)."""
+    t_ns = ep.t_ns + clock
+    sig = ep.signals
+    accel = np.column_stack([sig[f"accel_{a}"] for a in "xyz"])
+    gyro = np.column_stack([sig[f"gyro_{a}"] for a in "xyz"])
+    n = len(t_ns)
+    imu = ImuSamples(
+        t_ns=t_ns,
+        seq=np.arange(n, dtype=np.uint32),
+        accel_counts=np.rint(accel / ACCEL_SCALE).astype(np.int32),
+        gyro_counts=np.rint(gyro / GYRO_SCALE).astype(np.int32),
+        accel_scale=ACCEL_SCALE,
+        gyro_scale=GYRO_SCALE,
+    )
+    if ep.valves is None:
+        valves = _nominal_valves(mapping.protocol, chamber, clock)
+    else:
+        valves = _recorded_valves(ep.valves, chamber, t_ns)
+    end = max(int(t_ns[-1]), clock + round(mapping.protocol.duration_ms * 1e6))
+    return EpisodeStream(mapping.protocol, chamber, cond, clock, end, valves, imu)
+
+
+def _nominal_valves(protocol: Protocol, chamber: int, clock: int) -> ValveEvents:
+    """The protocol's valve commands as events, from `clock`."""
+    times, kinds, opens = [], [], []
+    for cmd in protocol.commands:
+        for at, is_open in ((cmd.start_ms, True), (cmd.start_ms + cmd.duration_ms, False)):
+            times.append(clock + round(at * 1e6))
+            kinds.append(INLET if cmd.valve == "inlet" else EXHAUST)
+            opens.append(is_open)
+    return _valve_events(times, kinds, opens, chamber)
+
+
+def _recorded_valves(states: dict[str, np.ndarray], chamber: int, t_ns: np.ndarray) -> ValveEvents:
+    """One event per change of the recorded valve states (and an opening at the first
+    sample of a valve open from the start)."""
+    times, kinds, opens = [], [], []
+    for name, kind in (("inlet", INLET), ("exhaust", EXHAUST)):
+        state = states[name]
+        change = np.flatnonzero(np.diff(state.astype(np.int8)) != 0) + 1
+        if state[0]:
+            change = np.concatenate(([0], change))
+        for k in change:
+            times.append(int(t_ns[k]))
+            kinds.append(kind)
+            opens.append(bool(state[k]))
+    return _valve_events(times, kinds, opens, chamber)
+
+
+def _valve_events(
+    times: list[int], kinds: list[int], opens: list[bool], chamber: int
+) -> ValveEvents:
+    order = np.argsort(np.asarray(times, np.int64), kind="stable")
+    return ValveEvents(
+        t_ns=np.asarray(times, np.int64)[order],
+        chamber=np.full(len(times), chamber, np.uint8),
+        valve=np.asarray(kinds, np.uint8)[order],
+        is_open=np.asarray(opens, bool)[order],
+    )
