@@ -8,6 +8,7 @@ import typer
 
 from punctures.cli.options import condition_from_options, echo_json, parse_settings
 from punctures.recorder.conditions import check_chamber
+from punctures.recorder.kinds import N_CHAMBERS
 
 if TYPE_CHECKING:
     from punctures.recorder.streams import EpisodeStream
@@ -43,7 +44,7 @@ def describe(rig: str = RIG, seed: int = SEED, json: bool = JSON) -> None:
 
 @app.command()
 def run(
-    chamber: int = typer.Option(..., "--chamber", help="Chamber under test, 1 to 7."),
+    chamber: int = typer.Option(..., "--chamber", help=f"Chamber under test, 1 to {N_CHAMBERS}."),
     protocol: str = typer.Option(
         "localisation", "--protocol", help="Built-in name or a YAML file."
     ),

@@ -1,5 +1,6 @@
 """Recording: the rig interface, perturbation protocols, campaign plans and MCAP sessions.
 
+`N_CHAMBERS`, `CHAMBERS`, `Valve` and `ProblemKind` name what the toolkit decides by.
 `Rig` is what every rig offers the recorder; two implement it, the simulated rig
 (`punctures.recorder.sim`, a seeded physics model) and the serial rig
 (`punctures.recorder.serial`, an Arduino Mega 2560 over USB). `open_rig` opens either
@@ -18,17 +19,21 @@ from typing import TYPE_CHECKING
 from punctures.lazy import lazy_exports
 
 __all__ = [
+    "CHAMBERS",
+    "N_CHAMBERS",
     "CheckReport",
     "Condition",
     "EpisodeRequest",
     "EpisodeStream",
     "ImuConfig",
     "Plan",
+    "ProblemKind",
     "Protocol",
     "RecordResult",
     "Rig",
     "RigDescription",
     "SessionRead",
+    "Valve",
     "check_path",
     "get_protocol",
     "load_plan",
@@ -41,6 +46,7 @@ __all__ = [
 if TYPE_CHECKING:
     from punctures.recorder.check import CheckReport, check_path
     from punctures.recorder.conditions import Condition
+    from punctures.recorder.kinds import CHAMBERS, N_CHAMBERS, ProblemKind, Valve
     from punctures.recorder.plans import Plan, load_plan
     from punctures.recorder.protocols import Protocol, get_protocol, load_protocol
     from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
@@ -54,6 +60,7 @@ else:
         {
             "check": ["CheckReport", "check_path"],
             "conditions": ["Condition"],
+            "kinds": ["CHAMBERS", "N_CHAMBERS", "ProblemKind", "Valve"],
             "plans": ["Plan", "load_plan"],
             "protocols": ["Protocol", "get_protocol", "load_protocol"],
             "rig": ["EpisodeRequest", "ImuConfig", "Rig", "RigDescription"],
