@@ -17,6 +17,9 @@ The contract, in the order a recording session uses it:
    clock and returns the `EpisodeStream` of what happened. `run_many` runs a list of
    episodes and may do so faster than one by one (the simulator vectorises).
 5. `close()`: all valves closed, pump off, resources released. Rigs are context managers.
+
+Beside them, `now_ns()` says where the rig clock is (every stream's time base), so a host
+loop can place its own events (a failure, a decision) on the same clock as the samples.
 """
 
 from __future__ import annotations
@@ -146,6 +149,14 @@ class Rig(ABC):
     @abstractmethod
     def run(self, protocol: Protocol, chamber: int) -> EpisodeStream:
         """Run `protocol` on `chamber` under the current condition and return its stream."""
+
+    @abstractmethod
+    def now_ns(self) -> int:
+        """The rig clock now, in nanoseconds: the time base of every stream the rig
+        returns (sample, valve and episode times), so what a host notes at `now_ns()` sits
+        on the same time line as the data. On the simulated rig it is the simulated clock,
+        which moves only while the rig runs (the end of the last episode or hold); on a
+        serial rig it is the firmware's clock, mapped from the host's by the clock fit."""
 
     def run_many(self, requests: Sequence[EpisodeRequest]) -> Iterator[EpisodeStream]:
         """Run episodes in order, yielding each stream as soon as it is complete.

@@ -300,6 +300,10 @@ class SerialRig(Rig):
             f"(margin up to {margin_ms // 2} ms); the host is too busy or the link too slow"
         )
 
+    def now_ns(self) -> int:
+        """The firmware clock now (its microseconds, in ns), from the host clock fit."""
+        return self._clock.to_device_us(time.monotonic_ns()) * 1000
+
     def quality(self, stream: EpisodeStream) -> EpisodeQuality:
         """Transport problems while `stream` was recorded (flagged when any)."""
         return self._quality.get(id(stream), EpisodeQuality())

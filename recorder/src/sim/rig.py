@@ -211,6 +211,9 @@ class SimulatedRig(Rig):
     def run(self, protocol: Protocol, chamber: int) -> EpisodeStream:
         return next(iter(self.run_many([EpisodeRequest(protocol, chamber, self._condition)])))
 
+    def now_ns(self) -> int:
+        return self.clock_ns
+
     def run_many(self, requests: Sequence[EpisodeRequest]) -> Iterator[EpisodeStream]:
         """Integrate consecutive episodes of one protocol together, in batches."""
         self._hold = None  # episodes start pre-inflated, as after the paper's pre-inflation
