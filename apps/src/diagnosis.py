@@ -18,8 +18,9 @@ has it. Why not the perceptron by default: it is trained on chamber 3 of one rig
 and other rig units, intact ones included (docs/recovery.md), which would exclude every
 minor puncture.
 
-The sweep is recorded like any campaign (`record_sweep`): a campaign folder with a plan
-and one MCAP session, so `punctures view`, `recordings check` and `datasets build` read it.
+The sweep is recorded like any campaign (`record_sweep`, through the recorder's
+`campaign_recorder.record_episodes`): a campaign folder with a plan and one MCAP session,
+so `punctures view`, `recordings check` and `datasets build` read it.
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.features import FEATURE_NAMES
 from punctures.pipeline.model_store import ModelSet
+from punctures.recorder.campaign_recorder import record_episodes
 from punctures.recorder.conditions import Condition
+from punctures.recorder.plans import Plan, parse_plan
 from punctures.recorder.protocols import LOCALISATION, Protocol
 from punctures.recorder.rig import EpisodeRequest, Rig, RigDescription
 from punctures.recorder.streams import EpisodeStream
@@ -250,27 +253,9 @@ def diagnose(
     return result, streams
 
 
-def record_sweep(
-    folder: Path,
-    streams: Sequence[EpisodeStream],
-    condition: Condition,
-    desc: RigDescription,
-    *,
-    seed: int = 0,
-    rig_spec: str = "sim",
-) -> Path:
-    """Write the sweep as a one-session campaign (plan + MCAP), like `punctures record`.
-
-    Labels are the condition the rig was given (the simulator's truth; on a real rig,
-    what the operator declared), as for any recording.
-    """
-    from punctures.recorder.campaign_dir import prepare, session_path
-    from punctures.recorder.plans import parse_plan
-    from punctures.recorder.runner import session_info
-    from punctures.recorder.session import SessionWriter
-
-    protocol = streams[0].protocol
-    plan = parse_plan(
+def sweep_plan(condition: Condition, protocol: Protocol, chambers: Sequence[int]) -> Plan:
+    """The sweep as a campaign plan: one block, `protocol` on each chamber once."""
+    return parse_plan(
         {
             "name": "diagnosis-sweep",
             "description": "Online diagnosis: the localisation protocol on chambers 1..7",
@@ -280,7 +265,7 @@ def record_sweep(
                 {
                     "name": "sweep",
                     "condition": condition.to_dict(),
-                    "chambers": [s.chamber for s in streams],
+                    "chambers": list(chambers),
                     "repetitions": 1,
                     "prompt": "Diagnosis sweep (the actuator as it is)",
                 }
@@ -288,24 +273,25 @@ def record_sweep(
         },
         "diagnosis-sweep",
     )
-    state = prepare(folder, plan, seed, rig_spec, resume=False)
-    path = session_path(folder, state.next_session)
-    info = session_info(plan, state, folder, seed, rig_spec, False, len(streams))
-    writer = SessionWriter(
-        path,
-        info,
-        desc,
-        with_pressure=protocol.record_pressure,
-        with_force=condition.contact,
-    )
-    try:
-        for ep, stream in zip(plan.episodes(), streams, strict=True):
-            writer.write_episode(stream, ep)
-    except BaseException:
-        writer.abandon()
-        raise
-    writer.close()
-    return path
+
+
+def record_sweep(
+    folder: Path,
+    streams: Sequence[EpisodeStream],
+    condition: Condition,
+    desc: RigDescription,
+    *,
+    seed: int = 0,
+    rig_spec: str = "sim",
+) -> Path:
+    """Write the sweep as a one-session campaign (plan + MCAP), through the recorder's
+    one way of writing a campaign, so it is the folder `punctures record` would write.
+
+    Labels are the condition the rig was given (the simulator's truth; on a real rig,
+    what the operator declared), as for any recording.
+    """
+    plan = sweep_plan(condition, streams[0].protocol, [s.chamber for s in streams])
+    return record_episodes(folder, plan, streams, desc, seed=seed, rig_spec=rig_spec)
 
 
 def severity_values(d: Diagnosis) -> np.ndarray:

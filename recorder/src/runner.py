@@ -2,7 +2,8 @@
 
 Block by block: on a rig that needs an operator the block's prompt is shown and the
 recorder waits for Enter; on the simulated rig the condition is applied at once. Each
-episode is written as soon as the rig returns it (`session.SessionWriter`).
+episode is written as soon as the rig returns it, through the recorder's one way of
+writing a campaign (`campaign_recorder.CampaignRecorder`).
 
 Ctrl-C: the first finishes the episode in flight (the simulator has its data already)
 and closes the file properly; a second discards the episode in flight and closes.
@@ -11,7 +12,6 @@ A write error (full disk) keeps every whole episode and ends with one error line
 
 from __future__ import annotations
 
-import errno
 import signal
 import sys
 import threading
@@ -21,19 +21,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from punctures import __version__
 from punctures.errors import InvalidInput
-from punctures.recorder.campaign_dir import (
-    PLAN_FILE,
-    CampaignState,
-    RecordingError,
-    prepare,
-    session_path,
-)
-from punctures.recorder.plans import Plan
+from punctures.recorder.campaign_recorder import CampaignRecorder
+from punctures.recorder.plans import Plan, PlannedEpisode
 from punctures.recorder.rig import EpisodeRequest, Rig
 from punctures.recorder.rigs import open_rig
-from punctures.recorder.session import Pacer, PaceStats, SessionInfo, SessionWriter
+from punctures.recorder.session import Pacer, PaceStats
 
 
 @dataclass
@@ -123,39 +116,6 @@ def make_rig(
     return open_rig(spec, seed=seed)
 
 
-def _disk_error(err: OSError, path: Path, written: int, done: int) -> RecordingError:
-    what = "the disk is full" if err.errno == errno.ENOSPC else f"cannot write ({err.strerror})"
-    return RecordingError(
-        f"{path}: {what}; the {done + written} complete episodes are kept, "
-        "free space or fix the folder and run the same command with --resume"
-    )
-
-
-def session_info(
-    plan: Plan,
-    state: CampaignState,
-    folder: Path,
-    seed: int,
-    rig_spec: str,
-    realtime: bool,
-    planned: int,
-) -> SessionInfo:
-    """The session-level facts of the next session file of a prepared campaign folder."""
-    return SessionInfo(
-        campaign=plan.name,
-        campaign_id=state.identity.campaign_id,
-        plan_sha256=state.identity.plan_sha256,
-        plan_yaml=(folder / PLAN_FILE).read_text("utf-8"),
-        session=state.next_session,
-        first_episode=state.done,
-        planned_episodes=planned,
-        seed=seed,
-        rig=rig_spec,
-        realtime=realtime,
-        software_version=__version__,
-    )
-
-
 def record_campaign(
     plan: Plan,
     out: Path,
@@ -173,84 +133,115 @@ def record_campaign(
     `limit` stops after that many episodes (tests and benchmarks); `confirm` waits for the
     operator on rigs that need one (default: `input()`).
     """
-    state: CampaignState = prepare(out, plan, seed, rig_spec, resume)
-    episodes = plan.episodes()
-    total = len(episodes)
+    campaign = CampaignRecorder(
+        out, plan, seed=seed, rig_spec=rig_spec, resume=resume, realtime=realtime
+    )
     t0 = time.monotonic()
-    if state.done == total:
-        if progress:
-            progress.write(
-                f"campaign {plan.name} in {out} is already complete ({total} episodes)\n"
-            )
-        return RecordResult(out, None, total, total, 0, False, 0, 0.0)
-    todo = episodes[state.done :]
-    if limit is not None:
-        todo = todo[:limit]
-    try:
-        rig = make_rig(rig_spec, seed, state.done, realtime, state.last_end_ns)
-    except BaseException:
-        state.discard_if_new()
-        raise
-    desc = rig.describe()
-    path = session_path(out, state.next_session)
-    info = session_info(plan, state, out, seed, rig_spec, realtime, total)
-    try:
-        writer = SessionWriter(
-            path,
-            info,
-            desc,
-            with_pressure=any(e.protocol.record_pressure for e in todo),
-            with_force=any(e.condition.contact for e in todo),
-        )
-    except OSError as err:
-        rig.close()
-        raise _disk_error(err, path, 0, state.done) from None
-    bar = Progress(total, state.done, progress) if progress else None
+    if campaign.complete:
+        return _already_complete(plan, out, campaign.total, progress)
+    todo = campaign.todo(limit)
+    rig = _open_rig(campaign, rig_spec, seed, realtime)
+    _open_session(campaign, rig, todo)
+    bar = Progress(campaign.total, campaign.done, progress) if progress else None
     stop = StopFlag()
     pacer = Pacer(stop_requested=lambda: stop.requested) if realtime else None
-    interrupted = False
+    interrupted = _record_blocks(
+        _Run(plan, campaign, rig, stop, pacer, bar, progress, confirm), todo
+    )
+    _close_session(campaign)
+    if bar:
+        bar.update(campaign.done + campaign.episodes_written, force=True)
+    return RecordResult(
+        out,
+        campaign.path,
+        campaign.total,
+        campaign.done,
+        campaign.episodes_written,
+        interrupted,
+        campaign.imu_messages,
+        time.monotonic() - t0,
+        pacer.stats if pacer else None,
+    )
+
+
+def _already_complete(plan: Plan, out: Path, total: int, progress: TextIO | None) -> RecordResult:
+    if progress:
+        progress.write(f"campaign {plan.name} in {out} is already complete ({total} episodes)\n")
+    return RecordResult(out, None, total, total, 0, False, 0, 0.0)
+
+
+def _open_rig(campaign: CampaignRecorder, rig_spec: str, seed: int, realtime: bool) -> Rig:
+    """The rig, started where the campaign stands; a new folder is undone if it fails."""
     try:
-        with stop, rig:
+        return make_rig(rig_spec, seed, campaign.done, realtime, campaign.last_end_ns)
+    except BaseException:
+        campaign.discard_if_new()
+        raise
+
+
+def _open_session(campaign: CampaignRecorder, rig: Rig, todo: list[PlannedEpisode]) -> None:
+    try:
+        campaign.open_session(rig.describe(), todo)
+    except OSError as err:
+        rig.close()
+        raise campaign.disk_error(err) from None
+
+
+@dataclass
+class _Run:
+    """What the block loop works with."""
+
+    plan: Plan
+    campaign: CampaignRecorder
+    rig: Rig
+    stop: StopFlag
+    pacer: Pacer | None
+    bar: Progress | None
+    progress: TextIO | None
+    confirm: Callable[[str], None] | None
+
+
+def _record_blocks(run: _Run, todo: list[PlannedEpisode]) -> bool:
+    """Block by block until done or stopped; True when interrupted (Ctrl-C). A write
+    error keeps the whole episodes and becomes the user's one error line."""
+    campaign, stop = run.campaign, run.stop
+    try:
+        with stop, run.rig:
             i = 0
             while i < len(todo) and not stop.requested:
                 block = todo[i].block
                 group = [e for e in todo[i:] if e.block == block]
-                _announce(plan, block, rig, progress, confirm)
-                requests = [EpisodeRequest(e.protocol, e.chamber, e.condition) for e in group]
-                for ep, stream in zip(group, rig.run_many(requests), strict=False):
-                    writer.write_episode(stream, ep, pacer)
-                    if bar:
-                        bar.update(state.done + writer.episodes_written)
-                    if stop.requested:
-                        break
+                _announce(run.plan, block, run.rig, run.progress, run.confirm)
+                _record_group(run, group)
                 i += len(group) if not stop.requested else 0
-            interrupted = stop.requested
+            return stop.requested
     except KeyboardInterrupt:
-        interrupted = True
+        return True
     except OSError as err:
-        writer.abandon()
-        raise _disk_error(err, path, writer.episodes_written, state.done) from None
+        campaign.abandon()
+        raise campaign.disk_error(err) from None
     except BaseException:
-        writer.abandon()
+        campaign.abandon()
         raise
+
+
+def _record_group(run: _Run, group: list[PlannedEpisode]) -> None:
+    """One block's episodes: the rig runs them, each is written as soon as it returns."""
+    requests = [EpisodeRequest(e.protocol, e.chamber, e.condition) for e in group]
+    for ep, stream in zip(group, run.rig.run_many(requests), strict=False):
+        run.campaign.write(stream, ep, run.pacer)
+        if run.bar:
+            run.bar.update(run.campaign.done + run.campaign.episodes_written)
+        if run.stop.requested:
+            break
+
+
+def _close_session(campaign: CampaignRecorder) -> None:
     try:
-        writer.close()
+        campaign.close()
     except OSError as err:
-        writer.abandon()
-        raise _disk_error(err, path, writer.episodes_written, state.done) from None
-    if bar:
-        bar.update(state.done + writer.episodes_written, force=True)
-    return RecordResult(
-        out,
-        path,
-        total,
-        state.done,
-        writer.episodes_written,
-        interrupted,
-        writer.imu_messages,
-        time.monotonic() - t0,
-        pacer.stats if pacer else None,
-    )
+        campaign.abandon()
+        raise campaign.disk_error(err) from None
 
 
 def _announce(
