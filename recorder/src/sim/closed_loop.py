@@ -285,7 +285,7 @@ class ClosedLoopActuator:
 
 @dataclass(frozen=True)
 class _UnitPhysics:
-    """The two BatchPhysics fields `Integrator.equilibrium` reads, for one actuator."""
+    """`engine.StaticPhysics` (what `Integrator.equilibrium` reads) for one actuator."""
 
     moment_nm_per_pa: np.ndarray
     stiffness_nm_per_rad: np.ndarray

@@ -16,6 +16,7 @@ milliradians, so its change over an episode is second order and left out.
 
 from __future__ import annotations
 
+import typing
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,17 @@ class RawTraces:
     tip_x_m: np.ndarray  # (B, T) horizontal tip position (for tests and docs)
 
 
+class StaticPhysics(typing.Protocol):
+    """What the static balance (`Integrator.equilibrium`) reads, (B, K) each:
+    `BatchPhysics` has it, and so has one actuator under closed-loop hold."""
+
+    @property
+    def moment_nm_per_pa(self) -> np.ndarray: ...
+
+    @property
+    def stiffness_nm_per_rad(self) -> np.ndarray: ...
+
+
 class Integrator:
     """Integrates batches for one parameter set and chain geometry."""
 
@@ -59,7 +71,7 @@ class Integrator:
     # -- statics -------------------------------------------------------------------------
 
     def _static_torque(
-        self, theta: np.ndarray, gauge: np.ndarray, phys: BatchPhysics, wall: np.ndarray
+        self, theta: np.ndarray, gauge: np.ndarray, phys: StaticPhysics, wall: np.ndarray
     ) -> np.ndarray:
         me = self.params.mechanics
         phi = absolute_angles(theta)
@@ -69,7 +81,7 @@ class Integrator:
         force = np.where(depth > 0, me.contact_stiffness_n_per_m * depth, 0.0)
         return tau - force[:, None] * tip_x_jacobian(self.geo, phi)
 
-    def equilibrium(self, gauge: np.ndarray, phys: BatchPhysics, wall: np.ndarray) -> np.ndarray:
+    def equilibrium(self, gauge: np.ndarray, phys: StaticPhysics, wall: np.ndarray) -> np.ndarray:
         """Joint angles where pressure, elasticity, gravity and contact balance (Newton)."""
         b, k = gauge.shape
         theta = phys.moment_nm_per_pa * gauge / phys.stiffness_nm_per_rad
