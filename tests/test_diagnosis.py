@@ -133,3 +133,68 @@ def test_sweep_over_the_serial_link_finds_the_emulated_puncture(models_dir, tmp_
     ]
     assert [e.labels["chamber"] for e in sweep] == list(range(1, 8))
     assert all(e.labels["failed_chambers"] == [3] for e in sweep)  # the declared condition
+
+
+def _messages(path: Path) -> list[tuple[str, int, bytes]]:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+
+
+def test_recorded_sweep_decodes_with_its_own_schemas(models_dir, tmp_path):
+    """The sweep's session through the `mcap` library and the protobuf schemas in the
+    file, like any recording: seven labelled episodes, every sample of the streams."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    condition = Condition({4: 2.0}, contact=True)
+    _, streams = diagnose(
+        SimulatedRig(seed=0), load_models(models_dir), condition=condition, record_to=tmp_path / "s"
+    )
+    topics: dict[str, list] = {}
+    with (tmp_path / "s" / "session-0001.mcap").open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, _, value in reader.iter_decoded_messages():
+            assert schema.encoding == "protobuf" and schema.name.startswith("punctures.v1.")
+            topics.setdefault(channel.topic, []).append(value)
+    ends = [b for b in topics["/episodes"] if b.boundary == 2]  # BOUNDARY_END
+    assert [b.chamber for b in ends] == list(range(1, 8))
+    assert all(list(b.failed_chambers) == [4] and b.contact for b in ends)
+    assert [b.imu_samples for b in ends] == [len(s.imu) for s in streams]
+    assert len(topics["/imu"]) == sum(len(s.imu) for s in streams)
+    assert len(topics["/pressure"]) == sum(len(s.pressure) for s in streams)
+    assert len(topics["/tip_force"]) == sum(len(s.force) for s in streams)
+    imu = topics["/imu"][0]
+    assert (imu.accel_x, imu.gyro_z) == tuple(
+        int(x) for x in (streams[0].imu.accel_counts[0, 0], streams[0].imu.gyro_counts[0, 2])
+    )
+
+
+def test_sweep_folder_is_what_punctures_record_writes(models_dir, tmp_path, capsys):
+    """One way to write a campaign: recording the sweep's plan with `punctures record`
+    gives the same plan, manifest and messages as the recorded sweep."""
+    from punctures.apps.diagnosis import sweep_plan, sweep_protocol
+
+    condition = Condition({2: 1.06})
+    rig = SimulatedRig(seed=5)
+    diagnose(
+        rig, load_models(models_dir), condition=condition, record_to=tmp_path / "sweep", seed=5
+    )
+    plan = sweep_plan(condition, sweep_protocol(rig.describe()), range(1, 8))
+    (tmp_path / "plan.yaml").write_text(plan.to_yaml())
+    code, _, err = run_cli(
+        ["record", str(tmp_path / "plan.yaml"), "--out", str(tmp_path / "rec"), "--seed", "5"],
+        capsys,
+    )
+    assert code == 0, err
+    for name in ("plan.yaml", "campaign.yaml"):
+        assert (tmp_path / "sweep" / name).read_bytes() == (tmp_path / "rec" / name).read_bytes()
+    swept = _messages(tmp_path / "sweep" / "session-0001.mcap")
+    recorded = _messages(tmp_path / "rec" / "session-0001.mcap")
+    assert len(swept) > 7 * 1000 and swept == recorded
+    ours = read_session(tmp_path / "sweep" / "session-0001.mcap").session
+    theirs = read_session(tmp_path / "rec" / "session-0001.mcap").session
+    assert {k: v for k, v in ours.items() if k != "created_utc"} == {
+        k: v for k, v in theirs.items() if k != "created_utc"
+    }

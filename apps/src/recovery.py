@@ -18,7 +18,8 @@ overshoots a target by less than its exhaust band.
 
 The rig does the fast part (its firmware regulates each chamber's pressure at 1 kHz,
 `Rig.hold`); this host loop runs at `period_s` on the mean force of the last
-`force_window_s`.
+`force_window_s`. What it sees and does is noted as events with a kind (`EventKind`), on
+the rig clock (`Rig.now_ns`). What a run writes: `recovery_outputs`.
 """
 
 from __future__ import annotations
@@ -36,12 +37,15 @@ from punctures.apps.diagnosis import (
     Diagnosis,
     check_compatible,
     diagnose,
+    sweep_plan,
 )
 from punctures.errors import InvalidInput
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.conditions import Condition
-from punctures.recorder.hold import HoldStream
-from punctures.recorder.rig import Rig
+from punctures.recorder.hold import EventKind, HoldStream, RunEvent
+from punctures.recorder.plans import PlannedEpisode
+from punctures.recorder.rig import Rig, RigDescription
+from punctures.recorder.streams import EpisodeStream
 from punctures.validate import check_range, from_mapping
 
 
@@ -143,14 +147,22 @@ def get_scenario(name: str) -> Scenario:
 
 @dataclass
 class Timeline:
-    """Everything the run saw, for the plot, the MCAP file and the summary."""
+    """Everything the run saw, for the plot, the MCAP file and the summary. Times in
+    seconds are from `clock0_ns`, the rig clock when the controller started."""
 
+    clock0_ns: int = 0
     holds: list[HoldStream] = field(default_factory=list)
     ticks_t_s: list[float] = field(default_factory=list)
     ticks_force_n: list[float] = field(default_factory=list)
     ticks_u_kpa: list[float] = field(default_factory=list)
-    events: list[tuple[float, str]] = field(default_factory=list)
+    events: list[RunEvent] = field(default_factory=list)
     sweeps: list[tuple[float, float]] = field(default_factory=list)  # (start, end) s
+    # every sweep's episodes with the labels they are recorded with
+    sweep_episodes: list[tuple[PlannedEpisode, EpisodeStream]] = field(default_factory=list)
+
+    def t_s(self, ns: int) -> float:
+        """A rig-clock time in seconds from the start of the run."""
+        return (ns - self.clock0_ns) * 1e-9
 
 
 @dataclass
@@ -165,8 +177,11 @@ class RecoveryResult:
     final_targets_kpa: tuple[float | None, ...]
     max_pressure_kpa: float  # the highest pressure measured in any chamber after recovery began
     timeline: Timeline
+    rig: RigDescription  # the rig it ran on, for the recording
     settled_at_s: float | None = None
     message: str = ""
+    seed: int = 0
+    rig_spec: str = "sim"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -184,7 +199,10 @@ class RecoveryResult:
             "pressure_limit_kpa": self.config.pressure_limit_kpa,
             "final_targets_kpa": list(self.final_targets_kpa),
             "max_pressure_kpa": self.max_pressure_kpa,
-            "events": [{"t_s": t, "event": e} for t, e in self.timeline.events],
+            "events": [
+                {"t_s": self.timeline.t_s(e.t_ns), "event": e.text, "kind": e.kind.name.lower()}
+                for e in self.timeline.events
+            ],
             "diagnosis": self.diagnosis.to_dict() if self.diagnosis else None,
             "config": self.config.to_dict(),
         }
@@ -201,6 +219,7 @@ class RecoveryController:
         *,
         record_dir: Path | None = None,
         seed: int = 0,
+        rig_spec: str = "sim",
     ) -> None:
         desc = rig.describe()
         if not desc.has_force:
@@ -217,14 +236,13 @@ class RecoveryController:
         check_compatible(models, desc, config.detector)
         self.rig, self.models, self.config = rig, models, config
         self.p0 = desc.nominal_pressure_kpa
-        self.record_dir, self.seed = record_dir, seed
-        self.timeline = Timeline()
-        self.clock0_ns = getattr(rig, "clock_ns", 0)
+        self.record_dir, self.seed, self.rig_spec = record_dir, seed, rig_spec
+        self.timeline = Timeline(clock0_ns=rig.now_ns())
 
     # -- helpers ------------------------------------------------------------------------
 
     def _t(self, ns: int) -> float:
-        return (ns - self.clock0_ns) * 1e-9
+        return self.timeline.t_s(ns)
 
     def _hold(self, targets: tuple[float | None, ...], duration_s: float) -> HoldStream:
         safe = tuple(
@@ -257,11 +275,8 @@ class RecoveryController:
         self.timeline.ticks_u_kpa.append(u)
         return f
 
-    def _event(self, text: str) -> None:
-        end = getattr(self.rig, "clock_ns", None)
-        if end is None:
-            end = self.timeline.holds[-1].end_ns if self.timeline.holds else self.clock0_ns
-        self.timeline.events.append((self._t(end), text))
+    def _event(self, kind: EventKind, text: str) -> None:
+        self.timeline.events.append(RunEvent(self.rig.now_ns(), kind, text))
 
     # -- the experiment -----------------------------------------------------------------
 
@@ -274,7 +289,9 @@ class RecoveryController:
         self._hold(nominal, 1.0)
         f_measured = self._tick(nominal)
         f_ref = cfg.f_ref_n if cfg.f_ref_n is not None else self._mean_force_last(0.5)
-        self._event(f"normal operation at P0 = {p0:g} kPa, f = {f_measured:.4f} N")
+        self._event(
+            EventKind.NORMAL, f"normal operation at P0 = {p0:g} kPa, f = {f_measured:.4f} N"
+        )
         failed = Condition(punctures=scenario.punctures, contact=True)
         broken = trigger_t = None
         while True:
@@ -282,27 +299,29 @@ class RecoveryController:
             if broken is None and t >= scenario.failure_s:
                 rig.apply_condition(failed)
                 broken = t
-                self._event(f"failure: {_holes(scenario.punctures)}")
+                self._event(EventKind.FAILURE, f"failure: {_holes(scenario.punctures)}")
             f = self._tick(nominal)
             t = self.timeline.ticks_t_s[-1]
             if abs(f - f_ref) > cfg.eps_th_n:
                 trigger_t = t
                 self._event(
-                    f"|f - f_ref| = {abs(f - f_ref):.4f} N > eps_th: diagnosis in {cfg.delay_s:g} s"
+                    EventKind.TRIGGER,
+                    f"|f - f_ref| = {abs(f - f_ref):.4f} N > eps_th: diagnosis in {cfg.delay_s:g} s",
                 )
                 if cfg.delay_s > 0:
                     self._hold(nominal, cfg.delay_s)
                 break
             if scenario.routine_check_s is not None and t >= scenario.routine_check_s:
-                self._event("routine diagnosis (force within eps_th)")
+                self._event(EventKind.ROUTINE_CHECK, "routine diagnosis (force within eps_th)")
                 break
             if t >= scenario.end_s:
                 return self._result(scenario, f_ref, "not-needed", None, nominal, None)
         diagnosis = self._diagnose(failed)
         keep = [c.chamber for c in diagnosis.chambers if c.decision == "keep"]
         self._event(
+            EventKind.DIAGNOSIS,
             f"diagnosis: punctured {list(diagnosis.punctured) or 'none'}, "
-            f"excluded {list(diagnosis.excluded) or 'none'}"
+            f"excluded {list(diagnosis.excluded) or 'none'}",
         )
         # The sweep ends with the actuator pre-inflated (punctured chambers empty): let
         # the regulator bring the chambers it keeps back to P0 before judging the force.
@@ -326,10 +345,10 @@ class RecoveryController:
         return self.timeline.holds[-2].mean_force_n(seconds)
 
     def _diagnose(self, condition: Condition) -> Diagnosis:
-        start = self.rig.clock_ns if hasattr(self.rig, "clock_ns") else 0
+        start = self.rig.now_ns()
         sweep_no = len(self.timeline.sweeps) + 1
         folder = self.record_dir / f"sweep-{sweep_no}" if self.record_dir else None
-        result, _ = diagnose(
+        result, streams = diagnose(
             self.rig,
             self.models,
             condition=condition,
@@ -338,9 +357,17 @@ class RecoveryController:
             severity_limit=self.config.severity_limit,
             record_to=folder,
             seed=self.seed,
+            rig_spec=self.rig_spec,
         )
-        end = self.rig.clock_ns if hasattr(self.rig, "clock_ns") else result.end_ns
+        end = self.rig.now_ns()
         self.timeline.sweeps.append((self._t(start), self._t(end)))
+        # the run's recording holds the sweep's episodes too, numbered on across sweeps
+        first = len(self.timeline.sweep_episodes)
+        planned = sweep_plan(condition, streams[0].protocol, [s.chamber for s in streams])
+        self.timeline.sweep_episodes += [
+            (dataclasses.replace(ep, episode_id=first + ep.episode_id), stream)
+            for ep, stream in zip(planned.episodes(), streams, strict=True)
+        ]
         self.timeline.ticks_t_s.append(self._t(start))  # a gap in the force line
         self.timeline.ticks_force_n.append(float("nan"))
         self.timeline.ticks_u_kpa.append(float("nan"))
@@ -369,10 +396,11 @@ class RecoveryController:
                 "every chamber is excluded: no chamber left to restore the force; all vented",
             )
         integral, u = 0.0, 0.0
-        start_t = self._t(getattr(self.rig, "clock_ns", self.timeline.holds[-1].end_ns))
+        start_t = self._t(self.rig.now_ns())
         within = saturated = 0.0
         self._event(
-            f"recovery: chambers {keep} raised equally, limit {cfg.pressure_limit_kpa:g} kPa"
+            EventKind.RECOVERY,
+            f"recovery: chambers {keep} raised equally, limit {cfg.pressure_limit_kpa:g} kPa",
         )
         while True:
             f = self._tick(targets(u), u)
@@ -388,7 +416,9 @@ class RecoveryController:
             at_limit = raw >= u_max and e > cfg.tolerance_n
             saturated = saturated + cfg.period_s if at_limit else 0.0
             if within >= cfg.settle_s:
-                self._event(f"recovered: f = {f:.4f} N at P = {p0 + u:.1f} kPa")
+                self._event(
+                    EventKind.RECOVERED, f"recovered: f = {f:.4f} N at P = {p0 + u:.1f} kPa"
+                )
                 return finish(
                     "recovered",
                     u,
@@ -397,7 +427,8 @@ class RecoveryController:
                 )
             if saturated >= cfg.saturation_s:
                 self._event(
-                    f"unreachable: f = {f:.4f} N at the {cfg.pressure_limit_kpa:g} kPa limit"
+                    EventKind.UNREACHABLE,
+                    f"unreachable: f = {f:.4f} N at the {cfg.pressure_limit_kpa:g} kPa limit",
                 )
                 return finish(
                     "unreachable",
@@ -408,7 +439,9 @@ class RecoveryController:
                     f"{f:.4f} N)",
                 )
             if t - start_t >= cfg.max_recovery_s:
-                self._event(f"unsettled: f = {f:.4f} N after {cfg.max_recovery_s:g} s")
+                self._event(
+                    EventKind.UNSETTLED, f"unsettled: f = {f:.4f} N after {cfg.max_recovery_s:g} s"
+                )
                 return finish(
                     "unreachable",
                     u,
@@ -442,144 +475,13 @@ class RecoveryController:
             final_targets_kpa=final,
             max_pressure_kpa=peak,
             timeline=self.timeline,
+            rig=self.rig.describe(),
             settled_at_s=settled,
             message=message or outcome,
+            seed=self.seed,
+            rig_spec=self.rig_spec,
         )
 
 
 def _holes(punctures: dict[int, float]) -> str:
     return ", ".join(f"chamber {c} {d:.2f} mm" for c, d in punctures.items())
-
-
-# -- what a run writes ----------------------------------------------------------------------
-
-
-def write_outputs(result: RecoveryResult, out: Path) -> dict[str, Path]:
-    """recovery.mcap (every hold's samples), recovery.png (Fig. 8-like), summary.json."""
-    import json
-
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {
-        "mcap": out / "recovery.mcap",
-        "plot": out / "recovery.png",
-        "summary": out / "summary.json",
-    }
-    _write_mcap(result, paths["mcap"])
-    plot(result, paths["plot"])
-    summary = result.to_dict() | {"files": {k: p.name for k, p in paths.items()}}
-    paths["summary"].write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    return paths
-
-
-def _write_mcap(result: RecoveryResult, path: Path) -> None:
-    """The closed-loop timeline as JSON messages: one per hold on /recovery/hold (targets,
-    pressure and force samples as counts with their scales) and /recovery/events."""
-    import json
-
-    from punctures import __version__
-    from punctures.recorder.mcap_writer import (
-        McapWriter,
-        MessageBatch,
-        channel_counts,
-        encode_message,
-    )
-
-    w = McapWriter(path, library=f"punctures {__version__} recovery")
-    schema = json.dumps({"type": "object"}).encode()
-    ch_hold = w.add_channel(
-        "/recovery/hold", w.add_schema("recovery.Hold", "jsonschema", schema), "json", {}
-    )
-    ch_ev = w.add_channel(
-        "/recovery/events", w.add_schema("recovery.Event", "jsonschema", schema), "json", {}
-    )
-    w.add_metadata("punctures.recovery", {"summary_json": json.dumps(result.to_dict())})
-    batch = MessageBatch()
-    for i, h in enumerate(result.timeline.holds):
-        body = {
-            "start_ns": h.start_ns,
-            "end_ns": h.end_ns,
-            "targets_kpa": list(h.targets_kpa),
-            "pressure": {
-                "t_ns": h.pressure.t_ns.tolist(),
-                "counts": h.pressure.counts.tolist(),
-                "scale_kpa": h.pressure.scale_kpa,
-                "offset_counts": h.pressure.offset_counts,
-            },
-            "force": None
-            if h.force is None
-            else {
-                "t_ns": h.force.t_ns.tolist(),
-                "counts": h.force.counts.tolist(),
-                "scale_n": h.force.scale_n,
-                "offset_counts": h.force.offset_counts,
-            },
-            "valves": {
-                "t_ns": h.valves.t_ns.tolist(),
-                "chamber": h.valves.chamber.tolist(),
-                "valve": h.valves.valve.tolist(),
-                "open": h.valves.is_open.tolist(),
-            },
-        }
-        rec = encode_message(ch_hold, h.start_ns, i, json.dumps(body).encode())
-        batch.add(ch_hold, np.array([h.start_ns]), rec.reshape(1, -1))
-    t0 = result.timeline.holds[0].start_ns if result.timeline.holds else 0
-    for i, (t, text) in enumerate(result.timeline.events):
-        ns = t0 + round(t * 1e9)
-        rec = encode_message(ch_ev, ns, i, json.dumps({"t_s": t, "event": text}).encode())
-        batch.add(ch_ev, np.array([ns]), rec.reshape(1, -1))
-    records, times, _, channels = batch.build()
-    w.write_chunk(records, times, channel_counts(channels))
-    w.close()
-
-
-def plot(result: RecoveryResult, path: Path) -> None:
-    """Tip force with f_ref and eps_th, and chamber pressures, over time (paper Fig. 8)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    tl, cfg = result.timeline, result.config
-    t0 = tl.holds[0].start_ns
-    fig, (ax_f, ax_p) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for h in tl.holds:
-        if h.force is not None:
-            ax_f.plot((h.force.t_ns - t0) * 1e-9, h.force.newton, color="tab:blue", lw=0.6)
-    ticks_t = np.asarray(tl.ticks_t_s, dtype=float)
-    ticks_f = np.asarray(tl.ticks_force_n, dtype=float)
-    for a, b in tl.sweeps:  # no controller ticks during a sweep: break the line there
-        ticks_f = np.where((ticks_t > a) & (ticks_t < b), np.nan, ticks_f)
-    gaps = np.flatnonzero(np.diff(ticks_t) > 0.5) + 1
-    ticks_t = np.insert(ticks_t, gaps, np.nan)
-    ticks_f = np.insert(ticks_f, gaps, np.nan)
-    ax_f.plot(ticks_t, ticks_f, color="navy", lw=1.0, label="tip force (0.1 s mean)")
-    ax_f.axhline(result.f_ref_n, color="k", ls="--", lw=1, label="f_ref")
-    ax_f.axhspan(
-        result.f_ref_n - cfg.eps_th_n, result.f_ref_n + cfg.eps_th_n, color="0.9", label="± eps_th"
-    )
-    colors = plt.get_cmap("tab10")
-    for c in range(7):
-        for j, h in enumerate(tl.holds):
-            ax_p.plot(
-                (h.pressure.t_ns - t0) * 1e-9,
-                h.pressure.kpa[:, c],
-                color=colors(c),
-                lw=0.7,
-                label=f"chamber {c + 1}" if j == 0 else None,
-            )
-    ax_p.axhline(cfg.pressure_limit_kpa, color="r", ls=":", lw=1, label="pressure limit")
-    for ax in (ax_f, ax_p):
-        for a, b in tl.sweeps:
-            ax.axvspan(a, b, color="gold", alpha=0.25)
-        for t, text in tl.events:
-            if text.startswith(("failure", "recovered", "unreachable", "unsettled")):
-                ax.axvline(t, color="0.4", lw=0.8, ls="-.")
-    ax_f.set_ylabel("tip force (N)")
-    ax_p.set_ylabel("gauge pressure (kPa)")
-    ax_p.set_xlabel("time (s); shaded: diagnosis sweep")
-    ax_f.set_title(f"recovery scenario '{result.scenario.name}': {result.outcome}")
-    ax_f.legend(loc="lower left", fontsize=7)
-    ax_p.legend(loc="upper left", fontsize=7, ncol=4)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

@@ -77,12 +77,8 @@ def recover(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run a failure-recovery scenario on the simulated rig and write its record and plot."""
-    from punctures.apps.recovery import (
-        RecoveryConfig,
-        RecoveryController,
-        get_scenario,
-        write_outputs,
-    )
+    from punctures.apps.recovery import RecoveryConfig, RecoveryController, get_scenario
+    from punctures.apps.recovery_outputs import write_outputs
     from punctures.pipeline.model_store import load_models
     from punctures.yamlio import load_yaml
 
@@ -101,8 +97,8 @@ def recover(
     if as_json:
         echo_json(result.to_dict())
         return
-    for t, text in result.timeline.events:
-        typer.echo(f"{t:7.2f} s  {text}")
+    for e in result.timeline.events:
+        typer.echo(f"{result.timeline.t_s(e.t_ns):7.2f} s  {e.text}")
     if result.diagnosis:
         typer.echo(result.diagnosis.table())
     typer.echo(

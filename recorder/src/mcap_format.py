@@ -36,6 +36,8 @@ TOPIC_VALVES = "/valves"
 TOPIC_PRESSURE = "/pressure"
 TOPIC_FORCE = "/tip_force"
 TOPIC_EPISODES = "/episodes"
+TOPIC_SETPOINTS = "/setpoints"  # closed-loop runs only (failure recovery)
+TOPIC_EVENTS = "/events"  # closed-loop runs only
 
 METADATA_SESSION = "punctures.session"
 METADATA_RIG = "punctures.rig"

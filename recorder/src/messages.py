@@ -14,17 +14,22 @@ fast readers must then fall back to a protobuf decoder
 (`session_reader.decode_channel` does).
 
 The episode boundaries are few and variable (labels, lists), so they go through the
-protobuf runtime. The `.proto` text equivalent is in `docs/recording-format.md`.
+protobuf runtime, as do the two messages of closed-loop runs (failure recovery): a hold's
+pressure setpoints and the host's events. The `.proto` text equivalent is in
+`docs/recording-format.md`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+from punctures.recorder.hold import EventKind
 
 PACKAGE = "punctures.v1"
 PROTO_FILE = "punctures/v1/recording.proto"
@@ -188,6 +193,39 @@ EPISODE_FIELDS: tuple[tuple[int, str, str, bool], ...] = (
 )
 
 
+# Closed-loop runs (`hold`): one PressureSetpoints per hold, at its start, and the host's
+# events. A vented chamber (no target: inlet shut, exhaust open) has `vented` true and
+# `target_kpa` 0; both lists run over chambers 1..N.
+SETPOINT_FIELDS: tuple[tuple[int, str, str, bool], ...] = (
+    (1, "start_ns", "fixed64", False),
+    (2, "end_ns", "fixed64", False),
+    (3, "target_kpa", "double", True),
+    (4, "vented", "bool", True),
+)
+EVENT_FIELDS: tuple[tuple[int, str, str, bool], ...] = (
+    (1, "kind", "enum", False),
+    (2, "text", "string", False),
+)
+EVENT_KIND_ENUM = {
+    "EVENT_KIND_UNSPECIFIED": 0,
+    **{f"EVENT_KIND_{kind.name}": int(kind) for kind in EventKind},
+}
+
+
+def _add_closed_loop(fd: descriptor_pb2.FileDescriptorProto) -> None:
+    """The EventKind enum and the PressureSetpoints and RunEvent messages."""
+    enum = fd.enum_type.add(name="EventKind")
+    for value_name, number in EVENT_KIND_ENUM.items():
+        enum.value.add(name=value_name, number=number)
+    for name, fields in (("PressureSetpoints", SETPOINT_FIELDS), ("RunEvent", EVENT_FIELDS)):
+        msg = fd.message_type.add(name=name)
+        for number, field_name, kind, repeated in fields:
+            field = msg.field.add(name=field_name, number=number, type=_TYPES[kind])
+            field.label = _F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL
+            if kind == "enum":
+                field.type_name = f".{PACKAGE}.EventKind"
+
+
 def _file_descriptor(n_chambers: int) -> descriptor_pb2.FileDescriptorProto:
     fd = descriptor_pb2.FileDescriptorProto(name=PROTO_FILE, package=PACKAGE, syntax="proto3")
     for name, values in (("Valve", VALVE_ENUM), ("Boundary", BOUNDARY_ENUM)):
@@ -208,6 +246,7 @@ def _file_descriptor(n_chambers: int) -> descriptor_pb2.FileDescriptorProto:
         field.label = _F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL
         if kind == "enum":
             field.type_name = f".{PACKAGE}.Boundary"
+    _add_closed_loop(fd)
     return fd
 
 
@@ -244,6 +283,48 @@ def decode_boundary(data: bytes) -> dict[str, Any]:
         value = getattr(msg, name)
         out[name] = list(value) if repeated else value
     return out
+
+
+def encode_setpoints(start_ns: int, end_ns: int, targets_kpa: Sequence[float | None]) -> bytes:
+    """A `PressureSetpoints` message: one hold's target per chamber (None: vented)."""
+    return _message_class(f"{PACKAGE}.PressureSetpoints")(
+        start_ns=start_ns,
+        end_ns=end_ns,
+        target_kpa=[0.0 if t is None else float(t) for t in targets_kpa],
+        vented=[t is None for t in targets_kpa],
+    ).SerializeToString()
+
+
+def decode_setpoints(data: bytes) -> dict[str, Any]:
+    """A `PressureSetpoints` as a dict, with `targets_kpa` (None where vented) added."""
+    out = _decode_fields("PressureSetpoints", SETPOINT_FIELDS, data)
+    out["targets_kpa"] = [
+        None if vented else t for t, vented in zip(out["target_kpa"], out["vented"], strict=True)
+    ]
+    return out
+
+
+def encode_event(kind: EventKind, text: str) -> bytes:
+    """A `RunEvent` message."""
+    return _message_class(f"{PACKAGE}.RunEvent")(kind=int(kind), text=text).SerializeToString()
+
+
+def decode_event(data: bytes) -> dict[str, Any]:
+    """A `RunEvent` as a dict; `kind` is an `EventKind`."""
+    out = _decode_fields("RunEvent", EVENT_FIELDS, data)
+    out["kind"] = EventKind(out["kind"])
+    return out
+
+
+def _decode_fields(
+    name: str, fields: tuple[tuple[int, str, str, bool], ...], data: bytes
+) -> dict[str, Any]:
+    msg = _message_class(f"{PACKAGE}.{name}")()
+    msg.ParseFromString(data)
+    return {
+        field_name: list(getattr(msg, field_name)) if repeated else getattr(msg, field_name)
+        for _, field_name, _, repeated in fields
+    }
 
 
 def decode_fixed_slow(layout: FixedLayout, data: bytes) -> dict[str, Any]:

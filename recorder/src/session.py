@@ -10,6 +10,11 @@ Flushing: in fast mode an episode is one chunk, written when the episode is comp
 real-time mode messages are released at their rig time (10 ms ticks, as a serial link
 delivers them) and a chunk is written at least every `flush_interval_s` and at the END, so
 a crash loses less than that of the episode in flight, never a closed episode.
+
+Closed-loop runs (failure recovery) use the same writer: `write_holds` adds pressure
+holds (`hold.HoldStream`: their setpoints on `/setpoints`, samples and valve switchings on
+the episode channels) and the host's events (`/events`, each with its `EventKind`), with
+the same schemas as every recording.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +31,7 @@ import numpy as np
 
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
+from punctures.recorder.hold import HoldStream, RunEvent
 from punctures.recorder.mcap_writer import (
     McapWriter,
     MessageBatch,
@@ -35,7 +41,12 @@ from punctures.recorder.mcap_writer import (
 )
 from punctures.recorder.plans import PlannedEpisode
 from punctures.recorder.rig import RigDescription
-from punctures.recorder.streams import EpisodeStream
+from punctures.recorder.streams import (
+    EpisodeStream,
+    ForceSamples,
+    PressureSamples,
+    ValveEvents,
+)
 
 FLUSH_INTERVAL_S = 0.5  # "at least once a second", with margin for a late tick
 TICK_S = 0.010
@@ -117,12 +128,18 @@ class SessionWriter:
         *,
         with_pressure: bool,
         with_force: bool,
+        with_holds: bool = False,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
+        """`with_holds` adds the closed-loop channels (`write_holds`); `metadata` adds
+        Metadata records of the caller's own (name -> values) after the session's."""
         self.path = path
         self.info = info
         self.rig = rig
         self.episodes_written = 0
         self.imu_messages = 0
+        self.holds_written = 0
+        self.events_written = 0
         self.writer = McapWriter(path, library=f"{fmt.LIBRARY_PREFIX} {info.software_version}")
         w = self.writer
         schema = msg.schema_data(rig.n_chambers)
@@ -175,6 +192,20 @@ class SessionWriter:
             if with_force and rig.has_force
             else None
         )
+        self.ch_setpoints = (
+            channel(
+                fmt.TOPIC_SETPOINTS,
+                f"{msg.PACKAGE}.PressureSetpoints",
+                {"role": "closed-loop pressure targets, one per hold", "units": "kPa gauge"},
+            )
+            if with_holds
+            else None
+        )
+        self.ch_events = (
+            channel(fmt.TOPIC_EVENTS, f"{msg.PACKAGE}.RunEvent", {"role": "host events"})
+            if with_holds
+            else None
+        )
         rig_json = json.dumps(rig.to_dict(), sort_keys=True)
         w.add_metadata(
             fmt.METADATA_SESSION,
@@ -201,6 +232,8 @@ class SessionWriter:
             },
         )
         w.add_metadata(fmt.METADATA_RIG, {"description_json": rig_json})
+        for name, values in (metadata or {}).items():
+            w.add_metadata(name, dict(values))
         w.add_attachment(fmt.ATTACHMENT_PLAN, "application/yaml", info.plan_yaml.encode())
         w.add_attachment(fmt.ATTACHMENT_RIG, "application/json", rig_json.encode())
         w.flush()
@@ -234,40 +267,12 @@ class SessionWriter:
         p["accel_scale"] = imu.accel_scale
         p["gyro_scale"] = imu.gyro_scale
         batch.add(self.ch_imu, imu.t_ns, encode_messages(self.ch_imu, imu.t_ns, imu.seq, _bytes(p)))
-        counts = {"imu_samples": n, "valve_events": len(stream.valves)}
-        v = stream.valves
-        pv = msg.VALVE.empty(len(v))
-        pv["chamber"] = v.chamber
-        pv["valve"] = v.valve.astype(np.uint8) + 1
-        pv["open"] = v.is_open
-        vseq = np.arange(len(v), dtype=np.uint32)
-        batch.add(self.ch_valves, v.t_ns, encode_messages(self.ch_valves, v.t_ns, vseq, _bytes(pv)))
-        counts["pressure_samples"] = 0
-        if stream.pressure is not None and self.ch_pressure is not None:
-            ps = stream.pressure
-            pp = self._layout_pressure.empty(len(ps))
-            pp["seq"] = ps.seq
-            pp["counts"] = ps.counts
-            pp["scale_kpa"] = ps.scale_kpa
-            pp["offset_counts"] = ps.offset_counts
-            batch.add(
-                self.ch_pressure,
-                ps.t_ns,
-                encode_messages(self.ch_pressure, ps.t_ns, ps.seq, _bytes(pp)),
-            )
-            counts["pressure_samples"] = len(ps)
-        counts["force_samples"] = 0
-        if stream.force is not None and self.ch_force is not None:
-            fs = stream.force
-            pf = msg.FORCE.empty(len(fs))
-            pf["seq"] = fs.seq
-            pf["counts"] = fs.counts
-            pf["scale_n"] = fs.scale_n
-            pf["offset_counts"] = fs.offset_counts
-            batch.add(
-                self.ch_force, fs.t_ns, encode_messages(self.ch_force, fs.t_ns, fs.seq, _bytes(pf))
-            )
-            counts["force_samples"] = len(fs)
+        counts = {
+            "imu_samples": n,
+            "valve_events": self._add_valves(batch, stream.valves),
+            "pressure_samples": self._add_pressure(batch, stream.pressure),
+            "force_samples": self._add_force(batch, stream.force),
+        }
         batch.add(
             ce,
             np.array([stream.end_ns]),
@@ -279,6 +284,44 @@ class SessionWriter:
             ),
         )
         return (*batch.build(), counts)
+
+    def _add_valves(self, batch: MessageBatch, v: ValveEvents) -> int:
+        """Valve events, numbered from 0 within their episode or hold."""
+        pv = msg.VALVE.empty(len(v))
+        pv["chamber"] = v.chamber
+        pv["valve"] = v.valve.astype(np.uint8) + 1
+        pv["open"] = v.is_open
+        vseq = np.arange(len(v), dtype=np.uint32)
+        batch.add(self.ch_valves, v.t_ns, encode_messages(self.ch_valves, v.t_ns, vseq, _bytes(pv)))
+        return len(v)
+
+    def _add_pressure(self, batch: MessageBatch, ps: PressureSamples | None) -> int:
+        if ps is None or self.ch_pressure is None:
+            return 0
+        pp = self._layout_pressure.empty(len(ps))
+        pp["seq"] = ps.seq
+        pp["counts"] = ps.counts
+        pp["scale_kpa"] = ps.scale_kpa
+        pp["offset_counts"] = ps.offset_counts
+        batch.add(
+            self.ch_pressure,
+            ps.t_ns,
+            encode_messages(self.ch_pressure, ps.t_ns, ps.seq, _bytes(pp)),
+        )
+        return len(ps)
+
+    def _add_force(self, batch: MessageBatch, fs: ForceSamples | None) -> int:
+        if fs is None or self.ch_force is None:
+            return 0
+        pf = msg.FORCE.empty(len(fs))
+        pf["seq"] = fs.seq
+        pf["counts"] = fs.counts
+        pf["scale_n"] = fs.scale_n
+        pf["offset_counts"] = fs.offset_counts
+        batch.add(
+            self.ch_force, fs.t_ns, encode_messages(self.ch_force, fs.t_ns, fs.seq, _bytes(pf))
+        )
+        return len(fs)
 
     # -- writing ------------------------------------------------------------------------
 
@@ -304,6 +347,39 @@ class SessionWriter:
             raise
         self.episodes_written += 1
         self.imu_messages += counts["imu_samples"]
+
+    def write_holds(self, holds: Sequence[HoldStream], events: Sequence[RunEvent] = ()) -> None:
+        """Closed-loop holds and the host's events among them, as one chunk in time order.
+
+        Each hold is its `PressureSetpoints` at its start, then its pressure and force
+        samples and valve switchings on the episode channels; each event a `RunEvent` at
+        its time. Needs `with_holds`. Holds are not episodes: no boundary, no labels.
+        """
+        if self.ch_setpoints is None or self.ch_events is None:
+            raise ValueError("write_holds needs a SessionWriter opened with with_holds=True")
+        batch = MessageBatch()
+        for i, h in enumerate(holds):
+            seq = self.holds_written + i
+            data = msg.encode_setpoints(h.start_ns, h.end_ns, h.targets_kpa)
+            batch.add(
+                self.ch_setpoints,
+                np.array([h.start_ns]),
+                encode_message(self.ch_setpoints, h.start_ns, seq, data),
+            )
+            self._add_pressure(batch, h.pressure)
+            self._add_force(batch, h.force)
+            self._add_valves(batch, h.valves)
+        for i, e in enumerate(events):
+            data = msg.encode_event(e.kind, e.text)
+            batch.add(
+                self.ch_events,
+                np.array([e.t_ns]),
+                encode_message(self.ch_events, e.t_ns, self.events_written + i, data),
+            )
+        records, times, _, channels = batch.build()
+        self.writer.write_chunk(records, times, channel_counts(channels))
+        self.holds_written += len(holds)
+        self.events_written += len(events)
 
     def _paced(
         self,
