@@ -42,11 +42,12 @@ def test_ocsvm_scores_equal_scikit_learn(data):
     ref = OneClassSVM(nu=0.05, gamma="scale").fit(_standardised(normal, normal))
     x = np.vstack([normal, odd])
     np.testing.assert_allclose(
-        ours.decision_function(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
+        ours.anomaly_score(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
     )
     # its own boundary is scikit-learn's predict
     np.testing.assert_array_equal(
-        ours.decision_function(x) >= ours.boundary_, ref.predict(_standardised(normal, x)) == -1
+        ours.anomaly_score(x) >= ours.anomaly_threshold(),
+        ref.predict(_standardised(normal, x)) == -1,
     )
 
 
@@ -56,7 +57,7 @@ def test_isolation_forest_scores_equal_scikit_learn(data):
     ref = IsolationForest(n_estimators=100, random_state=3).fit(_standardised(normal, normal))
     x = np.vstack([normal, odd])
     np.testing.assert_allclose(
-        ours.decision_function(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
+        ours.anomaly_score(x), -ref.score_samples(_standardised(normal, x)), rtol=1e-12
     )
     assert len(ours.estimator_.estimators_) == 100
     default = IsolationForestDetector(random_state=3).fit(normal)  # what training uses
@@ -65,9 +66,9 @@ def test_isolation_forest_scores_equal_scikit_learn(data):
 
 def test_autoencoder_trains_to_the_same_weights_twice(data):
     normal, odd = data
-    a = AutoencoderDetector(epochs=200, seed=7).fit(normal)
-    b = AutoencoderDetector(epochs=200, seed=7).fit(normal)
-    c = AutoencoderDetector(epochs=200, seed=8).fit(normal)
+    a = AutoencoderDetector(epochs=200, random_state=7).fit(normal)
+    b = AutoencoderDetector(epochs=200, random_state=7).fit(normal)
+    c = AutoencoderDetector(epochs=200, random_state=8).fit(normal)
     for (ka, va), (_, vb) in zip(
         a.net_.state_dict().items(), b.net_.state_dict().items(), strict=True
     ):
@@ -80,9 +81,9 @@ def test_autoencoder_trains_to_the_same_weights_twice(data):
     z = torch.from_numpy((odd - a.mean_) / a.scale_)
     with torch.no_grad():
         want = torch.sum((a.net_(z) - z) ** 2, dim=1).numpy()
-    np.testing.assert_allclose(a.decision_function(odd), want, rtol=1e-10)
+    np.testing.assert_allclose(a.anomaly_score(odd), want, rtol=1e-10)
     # the reconstruction error separates the odd points
-    assert a.decision_function(odd).mean() > 5 * a.decision_function(normal).mean()
+    assert a.anomaly_score(odd).mean() > 5 * a.anomaly_score(normal).mean()
 
 
 def test_fit_refuses_punctured_episodes(data):

@@ -152,7 +152,7 @@ def test_saved_models_load_without_pickle_and_score_the_same(quick, tmp_path):
     for a, b in zip(models.detectors, again.detectors, strict=True):
         if a.feature_set == "paper60":
             np.testing.assert_allclose(
-                a.detector.decision_function(x), b.detector.decision_function(x), rtol=1e-9
+                a.detector.anomaly_score(x), b.detector.anomaly_score(x), rtol=1e-9
             )
         assert a.threshold == pytest.approx(b.threshold)
 

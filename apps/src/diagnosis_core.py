@@ -18,7 +18,8 @@ from punctures.pipeline.training import feature_views
 
 @dataclass(frozen=True)
 class EpisodeScores:
-    """Per detector key: (scores, deployable thresholds); severity predictions or None."""
+    """Per detector key: anomaly scores and deployable thresholds; severity predictions
+    or None."""
 
     scores: dict[str, np.ndarray]
     thresholds: dict[str, float]
@@ -30,7 +31,7 @@ class EpisodeScores:
 
 def score_episodes(models: ModelSet, episodes: EpisodeSet) -> EpisodeScores:
     views = feature_views(episodes, models.config)
-    scores = {t.key: t.detector.decision_function(t.inputs(views)) for t in models.detectors}
+    scores = {t.key: t.detector.anomaly_score(t.inputs(views)) for t in models.detectors}
     thresholds = {t.key: t.threshold for t in models.detectors}
     severity = models.severity.predict(views.paper60) if models.severity is not None else None
     return EpisodeScores(scores, thresholds, severity)

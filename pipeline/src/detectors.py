@@ -1,170 +1,315 @@
-"""Puncture detectors behind one interface, in the manner of PyOD.
+"""Puncture detectors under scikit-learn's outlier-detector contract.
 
-Every detector is fitted on working (normal) episodes only and then scores episodes:
-`decision_function(X)` returns an anomaly score, higher meaning more likely punctured
-(PyOD's convention; for the autoencoder it is the reconstruction error). Each detector
-standardises its inputs with statistics of the training data.
+Every detector is fitted on working (normal) episodes only and behaves as scikit-learn's
+`OneClassSVM` and `IsolationForest` do:
 
-Learned state ends in `_`. `boundary_` is the detector's own decision boundary where it
-has one (the one-class SVM's and the isolation forest's offset, as their `predict` uses
-it); the threshold rules that turn scores into decisions live in `thresholds.py`.
+- its parameters are exactly its `__init__` keywords, stored as given (`get_params`,
+  `set_params` and `sklearn.base.clone` work); nothing is computed in `__init__`;
+- learned state ends in `_` and is set by `fit` (and restored by `load_state`);
+- `score_samples(X)`: higher = more normal; `decision_function(X)` = `score_samples(X)`
+  minus the learned `offset_`, positive for inliers; `predict(X)`: +1 inlier, -1 outlier
+  (a decision of 0 or below is an outlier, as libsvm's).
+
+The pipeline works with anomaly scores (higher = more likely punctured; for the
+autoencoder the reconstruction error, the paper's score) and takes them from one place,
+`anomaly_score(X)` = `-score_samples(X)`; `anomaly_threshold()` = `-offset_` is the
+anomaly score from which `predict` says outlier. The threshold rules that turn anomaly
+scores into decisions live in `thresholds.py`.
+
+`offset_` is the one-class SVM's and the isolation forest's own decision boundary (the
+underlying estimator's `offset_`; `own_boundary` is true and the paper's rule uses it);
+the other detectors take the `contamination` quantile of their training scores.
+
+Inputs are standardised with the training data's mean and standard deviation. Each
+detector saves and loads its own state (`save_state`, `load_state`): its parameters are
+`get_params()`, kept as JSON in the card the model store writes; arrays and torch
+weights go to safetensors, scikit-learn estimators to skops. `DETECTORS` maps each
+`DetectorKind` to its class: a new detector is a class and its `@register`.
 """
 
 from __future__ import annotations
 
 import itertools
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from enum import StrEnum
+from pathlib import Path
+from typing import Any, ClassVar, Self, TypeVar
 
 import numpy as np
 import torch
-from sklearn.ensemble import IsolationForest
-from sklearn.svm import OneClassSVM
+from sklearn.base import BaseEstimator, OutlierMixin  # type: ignore[import-untyped]  # no hints
+from sklearn.ensemble import IsolationForest  # type: ignore[import-untyped]  # no type hints
+from sklearn.exceptions import NotFittedError  # type: ignore[import-untyped]  # no type hints
+from sklearn.svm import OneClassSVM  # type: ignore[import-untyped]  # no type hints
 
 from punctures.errors import InvalidInput
+from punctures.pipeline.packed_forest import PackedForest
+from punctures.pipeline.state_files import (
+    load_arrays,
+    load_skops,
+    load_tensors,
+    save_arrays,
+    save_skops,
+    save_tensors,
+)
 
 
-class Detector(ABC):
-    """fit on working episodes, score, decide."""
+class DetectorKind(StrEnum):
+    """Which detector; the value is the name in configurations, cards and model keys."""
 
-    name: str = "detector"
+    OCSVM = "ocsvm"
+    IFOREST = "iforest"
+    AUTOENCODER = "autoencoder"
+    RESPONSE_RATIO = "response-ratio"
 
-    def fit(self, X: np.ndarray, punctured: np.ndarray | None = None) -> Detector:
+
+class Detector(OutlierMixin, BaseEstimator, ABC):  # type: ignore[misc]  # sklearn: untyped
+    """fit on working episodes, score, decide; subclasses give the method."""
+
+    kind: ClassVar[DetectorKind]
+    # True when `offset_` is the method's own decision boundary (the paper's rule uses it)
+    own_boundary: ClassVar[bool] = False
+    # the arrays of `<stem>.state.safetensors` every detector writes, then its own
+    _COMMON_STATE: ClassVar[tuple[str, ...]] = ("mean", "scale", "offset", "train_scores")
+    state_arrays: ClassVar[tuple[str, ...]] = ()
+
+    mean_: np.ndarray
+    scale_: np.ndarray
+    offset_: float
+    train_scores_: np.ndarray  # score_samples of the training episodes
+    n_features_in_: int
+
+    def fit(self, X: np.ndarray, punctured: np.ndarray | None = None) -> Self:
         """Fit on working episodes. `punctured` (if given) must be all false: a detector
         that saw a punctured episode while fitting would not be a one-class detector."""
         X = np.asarray(X, dtype=np.float64)
         if punctured is not None and np.asarray(punctured, dtype=bool).any():
             raise ValueError(
-                f"{self.name}: fit received {int(np.sum(punctured))} punctured episodes; fit on working ones only"
+                f"{self.kind}: fit received {int(np.sum(punctured))} punctured episodes; fit on working ones only"
             )
         if X.ndim != 2 or len(X) < 2:
             raise InvalidInput(
-                "training data", f"{self.name} needs a 2-D array of at least 2 working episodes"
+                "training data", f"{self.kind} needs a 2-D array of at least 2 working episodes"
             )
+        self.n_features_in_ = X.shape[1]
         self.mean_ = X.mean(axis=0)
         scale = X.std(axis=0)
         self.scale_ = np.where(scale > 0, scale, 1.0)
-        self._fit(self._standardise(X))
-        self.n_features_in_ = X.shape[1]
-        self.decision_scores_ = self.decision_function(X)
+        Z = self._standardise(X)
+        self.offset_ = self._fit(Z)
+        self.train_scores_ = self._score_samples(Z)
         return self
 
+    def score_samples(self, X: np.ndarray) -> np.ndarray:
+        """Normality, higher = more like the working training episodes."""
+        return self._score_samples(self._standardise(self._checked(X)))
+
     def decision_function(self, X: np.ndarray) -> np.ndarray:
-        """Anomaly scores, higher = more likely punctured."""
+        """`score_samples` minus `offset_`: positive for inliers, 0 or below for outliers."""
+        return self.score_samples(X) - self.offset_
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """+1 for an inlier (working), -1 for an outlier (punctured)."""
+        return np.where(self.decision_function(X) > 0, 1, -1)
+
+    def anomaly_score(self, X: np.ndarray) -> np.ndarray:
+        """The pipeline's score, higher = more likely punctured: `-score_samples(X)`."""
+        return -self.score_samples(X)
+
+    def anomaly_threshold(self) -> float:
+        """The anomaly score at and above which `predict` says outlier: `-offset_`."""
+        self._check_fitted()
+        return -self.offset_
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "offset_"):
+            raise NotFittedError(f"{self.kind}: not fitted; call fit (or load_state) first")
+
+    def _checked(self, X: np.ndarray) -> np.ndarray:
+        self._check_fitted()
         X = np.asarray(X, dtype=np.float64)
-        if hasattr(self, "n_features_in_") and X.shape[1] != self.n_features_in_:
+        if X.ndim != 2 or X.shape[1] != self.n_features_in_:
             raise InvalidInput(
                 "features",
-                f"{self.name} was fitted on {self.n_features_in_} features, got {X.shape[1]}",
+                f"{self.kind} was fitted on {self.n_features_in_} features, got shape {X.shape}",
             )
-        return self._score(self._standardise(X))
+        return X
 
     def _standardise(self, X: np.ndarray) -> np.ndarray:
-        return (X - self.mean_) / self.scale_
+        Z: np.ndarray = (X - self.mean_) / self.scale_
+        return Z
 
     @abstractmethod
-    def _fit(self, Z: np.ndarray) -> None: ...
+    def _fit(self, Z: np.ndarray) -> float:
+        """Learn from standardised working episodes; return `offset_`."""
 
     @abstractmethod
-    def _score(self, Z: np.ndarray) -> np.ndarray: ...
+    def _score_samples(self, Z: np.ndarray) -> np.ndarray: ...
+
+    # -- on disk -------------------------------------------------------------------------
+
+    def save_state(self, folder: Path, stem: str) -> list[str]:
+        """Write the learned state as `<stem>.*` files in `folder`; returns their names.
+        The parameters are not among them: they are `get_params()`, for the card."""
+        self._check_fitted()
+        written = self._save_weights(folder, stem)
+        name = f"{stem}.state.safetensors"
+        common = {
+            "mean": self.mean_,
+            "scale": self.scale_,
+            "offset": np.array([self.offset_]),
+            "train_scores": self.train_scores_,
+        }
+        save_arrays(folder / name, common | self._state())
+        return [*written, name]
+
+    @classmethod
+    def load_state(cls, folder: Path, stem: str, params: Mapping[str, Any]) -> Self:
+        """The detector `save_state` wrote as `<stem>.*`, with parameters `params`."""
+        card = folder / f"{stem}.json"
+        known = sorted(cls().get_params())
+        if not isinstance(params, Mapping) or set(params) - set(known):
+            raise InvalidInput(
+                str(card), f"parameters are not {cls.kind}'s (it has {', '.join(known) or 'none'})"
+            )
+        det = cls(**cls._params_from_json(params))
+        arrays = load_arrays(
+            folder / f"{stem}.state.safetensors", (*cls._COMMON_STATE, *cls.state_arrays)
+        )
+        det.mean_, det.scale_ = arrays["mean"], arrays["scale"]
+        det.offset_ = float(arrays["offset"][0])
+        det.train_scores_ = arrays["train_scores"]
+        det.n_features_in_ = len(det.mean_)
+        det._restore(arrays, folder, stem)
+        return det
+
+    @classmethod
+    def _params_from_json(cls, params: Mapping[str, Any]) -> dict[str, Any]:
+        return dict(params)
+
+    def _state(self) -> dict[str, np.ndarray]:
+        """The detector's own arrays, named as in `state_arrays`."""
+        return {}
+
+    def _save_weights(self, folder: Path, stem: str) -> list[str]:
+        """Files beyond the state arrays (skops, torch weights); returns their names."""
+        return []
+
+    def _restore(self, arrays: dict[str, np.ndarray], folder: Path, stem: str) -> None:
+        """Set the detector's own learned state from what `_state` / `_save_weights` wrote."""
 
 
+DETECTORS: dict[DetectorKind, type[Detector]] = {}
+
+
+D = TypeVar("D", bound=Detector)
+
+
+def register(cls: type[D]) -> type[D]:
+    """Make a detector class known by its `kind` to training and the model store."""
+    DETECTORS[cls.kind] = cls
+    return cls
+
+
+def detector_class(kind: Any, where: str = "detector") -> type[Detector]:
+    """The class of a detector kind; an unknown kind is refused, naming the known ones."""
+    known = {str(k) for k in DETECTORS}
+    cls = DETECTORS.get(DetectorKind(kind)) if isinstance(kind, str) and kind in known else None
+    if cls is None:
+        raise InvalidInput(where, f"unknown detector {kind!r}; known: {', '.join(DETECTORS)}")
+    return cls
+
+
+def _quantile_offset(scores: np.ndarray, contamination: float) -> float:
+    """The offset leaving `contamination` of the training scores at or below it."""
+    if not 0.0 <= contamination < 0.5:
+        raise InvalidInput("contamination", f"{contamination!r} is not in [0, 0.5)")
+    return float(np.quantile(scores, contamination))
+
+
+def _rbf_gamma(gamma: str | float, Z: np.ndarray) -> float:
+    """The kernel width scikit-learn's SVMs resolve `gamma` to (its documented rule):
+    "scale" = 1 / (n_features * Z.var()), "auto" = 1 / n_features, a number as given."""
+    if gamma == "scale":
+        var = Z.var()
+        return float(1.0 / (Z.shape[1] * var)) if var != 0 else 1.0
+    if gamma == "auto":
+        return 1.0 / int(Z.shape[1])
+    return float(gamma)
+
+
+@register
 class OneClassSVMDetector(Detector):
-    """scikit-learn's one-class SVM (RBF kernel); score = minus its `score_samples`."""
+    """scikit-learn's one-class SVM (RBF kernel), its own boundary as `offset_`."""
 
-    name = "ocsvm"
+    kind = DetectorKind.OCSVM
+    own_boundary = True
+
+    estimator_: Any  # sklearn.svm.OneClassSVM
+    gamma_: float
 
     def __init__(self, nu: float = 0.05, gamma: str | float = "scale") -> None:
         self.nu = nu
         self.gamma = gamma
 
-    def _fit(self, Z: np.ndarray) -> None:
-        self.estimator_ = OneClassSVM(nu=self.nu, gamma=self.gamma).fit(Z)
-        self.boundary_ = float(-self.estimator_.offset_[0])
+    def _fit(self, Z: np.ndarray) -> float:
+        # resolved here and handed to libsvm, so both scorers use the one number
+        self.gamma_ = _rbf_gamma(self.gamma, Z)
+        self.estimator_ = OneClassSVM(nu=self.nu, gamma=self.gamma_).fit(Z)
+        return float(self.estimator_.offset_[0])
 
-    def _score(self, Z: np.ndarray) -> np.ndarray:
+    def _score_samples(self, Z: np.ndarray) -> np.ndarray:
         # scikit-learn's score_samples is sum_i dual_i exp(-gamma |sv_i - z|^2); computed
         # here in numpy because libsvm's per-call overhead dominates for one episode.
         est = self.estimator_
         d2 = np.sum((Z[:, None, :] - est.support_vectors_[None, :, :]) ** 2, axis=-1)
-        return -(np.exp(-est._gamma * d2) @ est.dual_coef_[0])
+        score: np.ndarray = np.exp(-self.gamma_ * d2) @ est.dual_coef_[0]
+        return score
+
+    def _save_weights(self, folder: Path, stem: str) -> list[str]:
+        save_skops(folder / f"{stem}.skops", self.estimator_)
+        return [f"{stem}.skops"]
+
+    def _restore(self, arrays: dict[str, np.ndarray], folder: Path, stem: str) -> None:
+        self.estimator_ = load_skops(folder / f"{stem}.skops", trusted=())
+        self.gamma_ = float(self.estimator_.get_params()["gamma"])
 
 
+@register
 class IsolationForestDetector(Detector):
-    """scikit-learn's isolation forest, 100 trees by default (the paper's)."""
+    """scikit-learn's isolation forest, 100 trees by default (the paper's), its own
+    boundary as `offset_`; scored through its trees packed into arrays."""
 
-    name = "iforest"
+    kind = DetectorKind.IFOREST
+    own_boundary = True
+    # the only non-default type in its skops file: the trees
+    TRUSTED_SKOPS_TYPES: ClassVar[tuple[str, ...]] = ("sklearn.tree._tree.Tree",)
+
+    estimator_: Any  # sklearn.ensemble.IsolationForest
+    forest_: PackedForest
 
     def __init__(self, n_estimators: int = 100, random_state: int = 0) -> None:
         self.n_estimators = n_estimators
         self.random_state = random_state
 
-    def _fit(self, Z: np.ndarray) -> None:
+    def _fit(self, Z: np.ndarray) -> float:
         self.estimator_ = IsolationForest(
             n_estimators=self.n_estimators, random_state=self.random_state
         ).fit(Z)
-        self.boundary_ = float(-self.estimator_.offset_)
-        self._forest = None
+        self.forest_ = PackedForest.of(self.estimator_)
+        return float(self.estimator_.offset_)
 
-    def _score(self, Z: np.ndarray) -> np.ndarray:
-        if getattr(self, "_forest", None) is None:
-            self._forest = _PackedForest.of(self.estimator_)
-        return self._forest.anomaly_score(Z)
+    def _score_samples(self, Z: np.ndarray) -> np.ndarray:
+        return -self.forest_.anomaly_score(Z)
 
+    def _save_weights(self, folder: Path, stem: str) -> list[str]:
+        save_skops(folder / f"{stem}.skops", self.estimator_)
+        return [f"{stem}.skops"]
 
-class _PackedForest:
-    """An isolation forest's trees as flat arrays, all walked at once with numpy.
-
-    Same arithmetic as scikit-learn's `score_samples` (inputs compared in float32, as
-    its trees do; path length = depth + c(n) at the leaf), without a Python loop over
-    the 100 trees: one episode is scored in tens of microseconds instead of milliseconds.
-    Leaves point to themselves, so every tree can take the forest's largest depth.
-    """
-
-    def __init__(
-        self, feature, threshold, children, leaf_length, depth, denominator, width
-    ) -> None:
-        self.feature, self.threshold, self.children = feature, threshold, children
-        self.leaf_length, self.depth, self.denominator, self.width = (
-            leaf_length,
-            depth,
-            denominator,
-            width,
-        )
-
-    @classmethod
-    def of(cls, forest: IsolationForest) -> _PackedForest:
-        from sklearn.ensemble._iforest import _average_path_length
-
-        trees = [e.tree_ for e in forest.estimators_]
-        width = max(t.node_count for t in trees)
-        size = len(trees) * width
-        feature, threshold, length = np.zeros(size, np.int64), np.zeros(size), np.zeros(size)
-        children = np.zeros((size, 2), np.int64)  # [right, left] as flat node indices
-        for i, (tree, cols) in enumerate(zip(trees, forest.estimators_features_, strict=True)):
-            n, base = tree.node_count, i * width
-            nodes = np.arange(n)
-            leaf = tree.children_left < 0
-            feature[base : base + n] = np.asarray(cols)[np.maximum(tree.feature, 0)]
-            threshold[base : base + n] = tree.threshold
-            children[base : base + n, 0] = base + np.where(leaf, nodes, tree.children_right)
-            children[base : base + n, 1] = base + np.where(leaf, nodes, tree.children_left)
-            length[base : base + n] = (
-                forest._decision_path_lengths[i] + forest._average_path_length_per_tree[i] - 1.0
-            )
-        denominator = len(trees) * float(_average_path_length([forest.max_samples_])[0])
-        depth = int(max(t.max_depth for t in trees))
-        return cls(feature, threshold, children.ravel(), length, depth, denominator, width)
-
-    def anomaly_score(self, Z: np.ndarray) -> np.ndarray:
-        x = Z.astype(np.float32)
-        n_trees = len(self.feature) // self.width
-        row_base = (np.arange(len(x)) * x.shape[1])[None, :]  # flat index of each sample's row
-        flat_x = x.ravel()
-        node = np.repeat((np.arange(n_trees) * self.width)[:, None], len(x), axis=1)
-        for _ in range(self.depth):
-            go_left = flat_x[row_base + self.feature[node]] <= self.threshold[node]
-            node = self.children[2 * node + go_left]
-        return 2.0 ** (-self.leaf_length[node].sum(axis=0) / self.denominator)
+    def _restore(self, arrays: dict[str, np.ndarray], folder: Path, stem: str) -> None:
+        self.estimator_ = load_skops(folder / f"{stem}.skops", trusted=self.TRUSTED_SKOPS_TYPES)
+        self.forest_ = PackedForest.of(self.estimator_)
 
 
 class AutoencoderNet(torch.nn.Module):
@@ -181,18 +326,33 @@ class AutoencoderNet(torch.nn.Module):
         self.layers = torch.nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.layers(x)
+        out: torch.Tensor = self.layers(x)
+        return out
+
+    def numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(weight transposed, bias) of each linear layer, as numpy copies."""
+        return [
+            (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+            for m in self.layers
+            if isinstance(m, torch.nn.Linear)
+        ]
 
 
+@register
 class AutoencoderDetector(Detector):
-    """FCN autoencoder in torch; score = squared reconstruction error summed over the
-    standardised features (the paper's "reconstruction error in feature space").
+    """FCN autoencoder in torch; anomaly score = squared reconstruction error summed over
+    the standardised features (the paper's "reconstruction error in feature space").
 
-    Training: full batch, Adam, MSE, `epochs` steps from `seed`, one CPU thread and
-    torch's deterministic algorithms, so the same data and seed give the same weights.
+    Training: full batch, Adam, MSE, `epochs` steps from `random_state`, one CPU thread
+    and torch's deterministic algorithms, so the same data and seed give the same weights.
     """
 
-    name = "autoencoder"
+    kind = DetectorKind.AUTOENCODER
+    state_arrays = ("loss_curve",)
+
+    net_: AutoencoderNet
+    layers_: list[tuple[np.ndarray, np.ndarray]]  # net_'s linear layers for numpy scoring
+    loss_curve_: list[float]
 
     def __init__(
         self,
@@ -200,23 +360,32 @@ class AutoencoderDetector(Detector):
         epochs: int = 1500,
         learning_rate: float = 3e-3,
         weight_decay: float = 1e-4,
-        seed: int = 0,
+        random_state: int = 0,
+        contamination: float = 0.01,
     ) -> None:
-        self.hidden = tuple(hidden)
+        self.hidden = hidden
         self.epochs = epochs
         self.learning_rate = learning_rate
         self.weight_decay = weight_decay
-        self.seed = seed
+        self.random_state = random_state
+        self.contamination = contamination
 
-    def _fit(self, Z: np.ndarray) -> None:
+    @classmethod
+    def _params_from_json(cls, params: Mapping[str, Any]) -> dict[str, Any]:
+        out = dict(params)
+        if "hidden" in out:  # JSON has no tuples
+            out["hidden"] = tuple(out["hidden"])
+        return out
+
+    def _fit(self, Z: np.ndarray) -> float:
         threads = torch.get_num_threads()
         deterministic = torch.are_deterministic_algorithms_enabled()
         try:
             torch.set_num_threads(1)
             torch.use_deterministic_algorithms(True)
-            gen = torch.Generator().manual_seed(self.seed)
-            torch.manual_seed(self.seed)
-            net = AutoencoderNet(Z.shape[1], self.hidden).double()
+            gen = torch.Generator().manual_seed(self.random_state)
+            torch.manual_seed(self.random_state)
+            net = AutoencoderNet(Z.shape[1], tuple(self.hidden)).double()
             with torch.no_grad():  # initialise from our own generator, not the global one
                 for p in net.parameters():
                     bound = 1.0 / np.sqrt(p.shape[-1]) if p.ndim > 1 else 0.1
@@ -233,61 +402,95 @@ class AutoencoderDetector(Detector):
             for _ in range(self.epochs):
                 opt.zero_grad()
                 loss = torch.mean((net(x) - x) ** 2)
-                loss.backward()
+                loss.backward()  # type: ignore[no-untyped-call]  # torch leaves it unannotated
                 opt.step()
                 self.loss_curve_.append(loss.item())
         finally:
             torch.set_num_threads(threads)
             torch.use_deterministic_algorithms(deterministic)
         self.net_ = net.eval()
-        self.boundary_ = None
-        self._layers = None
+        self.layers_ = net.numpy_layers()
+        return _quantile_offset(self._score_samples(Z), self.contamination)
 
-    def _score(self, Z: np.ndarray) -> np.ndarray:
+    def _score_samples(self, Z: np.ndarray) -> np.ndarray:
         # The trained net's forward pass in numpy: the same float64 arithmetic as torch,
         # without torch's per-call overhead (one episode: ~10 us instead of ~80 us).
-        if getattr(self, "_layers", None) is None:
-            self._layers = [
-                (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
-                for m in self.net_.layers
-                if isinstance(m, torch.nn.Linear)
-            ]
         h = Z
-        for i, (w, b) in enumerate(self._layers):
+        for i, (w, b) in enumerate(self.layers_):
             h = h @ w + b
-            if i < len(self._layers) - 1:
+            if i < len(self.layers_) - 1:
                 h = np.tanh(h)
-        return np.sum((h - Z) ** 2, axis=1)
+        error: np.ndarray = np.sum((h - Z) ** 2, axis=1)
+        return -error
+
+    def _state(self) -> dict[str, np.ndarray]:
+        return {"loss_curve": np.asarray(self.loss_curve_)}
+
+    def _save_weights(self, folder: Path, stem: str) -> list[str]:
+        save_tensors(folder / f"{stem}.net.safetensors", self.net_.state_dict())
+        return [f"{stem}.net.safetensors"]
+
+    def _restore(self, arrays: dict[str, np.ndarray], folder: Path, stem: str) -> None:
+        path = folder / f"{stem}.net.safetensors"
+        net = AutoencoderNet(self.n_features_in_, tuple(self.hidden)).double()
+        try:
+            net.load_state_dict(load_tensors(path))
+        except RuntimeError:
+            raise InvalidInput(
+                str(path), "weights do not match the autoencoder's architecture"
+            ) from None
+        self.net_ = net.eval()
+        self.layers_ = net.numpy_layers()
+        self.loss_curve_ = arrays["loss_curve"].tolist()
 
 
-DETECTORS: dict[str, type[Detector]] = {
-    OneClassSVMDetector.name: OneClassSVMDetector,
-    IsolationForestDetector.name: IsolationForestDetector,
-    AutoencoderDetector.name: AutoencoderDetector,
-}
-
-
+@register
 class ResponseRatioDetector(Detector):
     """One-sided robust z-score on the response ratios (`response.py`); beyond the paper.
 
     A punctured chamber's deflation moves the tip far less than its inflation, so its
-    log ratios fall below the working episodes'. Score: the largest of
+    log ratios fall below the working episodes'. Anomaly score: the largest of
     (median - x) / (1.4826 MAD) over the ratio features, from working training data.
     """
 
-    name = "response-ratio"
+    kind = DetectorKind.RESPONSE_RATIO
+    state_arrays = ("median", "spread")
+
+    median_: np.ndarray
+    spread_: np.ndarray
+
+    def __init__(self, contamination: float = 0.01) -> None:
+        self.contamination = contamination
 
     def _standardise(self, X: np.ndarray) -> np.ndarray:
         return X  # the robust statistics below are the scaling
 
-    def _fit(self, Z: np.ndarray) -> None:
+    def _fit(self, Z: np.ndarray) -> float:
         self.median_ = np.median(Z, axis=0)
         mad = 1.4826 * np.median(np.abs(Z - self.median_), axis=0)
         self.spread_ = np.where(mad > 0, mad, 1.0)
-        self.boundary_ = None
+        return _quantile_offset(self._score_samples(Z), self.contamination)
 
-    def _score(self, Z: np.ndarray) -> np.ndarray:
-        return np.max((self.median_ - Z) / self.spread_, axis=1)
+    def _score_samples(self, Z: np.ndarray) -> np.ndarray:
+        z: np.ndarray = np.max((self.median_ - Z) / self.spread_, axis=1)
+        return -z
+
+    def _state(self) -> dict[str, np.ndarray]:
+        return {"median": self.median_, "spread": self.spread_}
+
+    def _restore(self, arrays: dict[str, np.ndarray], folder: Path, stem: str) -> None:
+        self.median_, self.spread_ = arrays["median"], arrays["spread"]
 
 
-DETECTORS[ResponseRatioDetector.name] = ResponseRatioDetector
+__all__ = [
+    "DETECTORS",
+    "AutoencoderDetector",
+    "AutoencoderNet",
+    "Detector",
+    "DetectorKind",
+    "IsolationForestDetector",
+    "OneClassSVMDetector",
+    "ResponseRatioDetector",
+    "detector_class",
+    "register",
+]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from sklearn import metrics
+from sklearn import metrics  # type: ignore[import-untyped]  # scikit-learn ships no hints
 
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.severity import SeverityModel
@@ -82,7 +82,7 @@ def evaluate_detectors(
     for name, episodes in datasets.items():
         views = feature_views(episodes, config)
         for t in trained:
-            scores = t.detector.decision_function(t.inputs(views))
+            scores = t.detector.anomaly_score(t.inputs(views))
             common = {
                 "key": t.key,
                 "dataset": name,
@@ -109,9 +109,8 @@ def evaluate_detectors(
 def _rules(t: TrainedDetector, scores: np.ndarray, thresh: float) -> list[tuple[str, str, float]]:
     """(rule, description, score threshold) of each rule that applies to a detector."""
     rules = []
-    boundary = getattr(t.detector, "boundary_", None)
-    if boundary is not None:
-        rules.append(("paper", "own decision boundary", float(boundary)))
+    if t.detector.own_boundary:
+        rules.append(("paper", "own decision boundary", t.detector.anomaly_threshold()))
     elif t.feature_set == "paper60":
         rules.append(
             ("paper", f"{thresh:g} x batch mean", batch_relative_threshold(scores, thresh))

@@ -10,12 +10,13 @@ scores of the working training episodes (`folds`-fold, stratified by chamber).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
-from sklearn.model_selection import StratifiedKFold
+from sklearn.model_selection import StratifiedKFold  # type: ignore[import-untyped]  # no hints
 
 from punctures.errors import InvalidInput
-from punctures.pipeline.detectors import DETECTORS, Detector, ResponseRatioDetector
+from punctures.pipeline.detectors import Detector, DetectorKind, detector_class
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.features import FeatureConventions, extract
 from punctures.pipeline.response import response_ratios
@@ -23,7 +24,7 @@ from punctures.pipeline.selection import Selection, ttest_ranking, working_only_
 from punctures.pipeline.signals import Preparation, lowpass, segments
 from punctures.pipeline.thresholds import deployable_threshold
 
-PAPER_DETECTORS = ("ocsvm", "iforest", "autoencoder")
+PAPER_DETECTORS = (DetectorKind.OCSVM, DetectorKind.IFOREST, DetectorKind.AUTOENCODER)
 SELECTIONS = ("ttest", "working-only")
 
 
@@ -34,7 +35,7 @@ class TrainConfig:
     preparation: Preparation = field(default_factory=Preparation)
     conventions: FeatureConventions = field(default_factory=FeatureConventions)
     n_features: int = 20
-    detectors: tuple[str, ...] = (*PAPER_DETECTORS, ResponseRatioDetector.name)
+    detectors: tuple[str, ...] = (*PAPER_DETECTORS, DetectorKind.RESPONSE_RATIO)
     selections: tuple[str, ...] = SELECTIONS
     folds: int = 5
     quantile: float = 0.99
@@ -42,17 +43,14 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name in self.detectors:
-            if name not in DETECTORS:
-                raise InvalidInput(
-                    "detectors", f"unknown detector {name!r}; known: {', '.join(DETECTORS)}"
-                )
+            detector_class(name, "detectors")  # an unknown one is refused here
         for name in self.selections:
             if name not in SELECTIONS:
                 raise InvalidInput(
                     "selections", f"unknown selection {name!r}; known: {', '.join(SELECTIONS)}"
                 )
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
@@ -97,12 +95,12 @@ def paper_features(episodes: EpisodeSet, config: TrainConfig) -> np.ndarray:
 
 
 def make_detector(name: str, seed: int) -> Detector:
-    cls = DETECTORS[name]
-    if name == "iforest":
-        return cls(random_state=seed)
-    if name == "autoencoder":
-        return cls(seed=seed)
-    return cls()
+    """A detector of kind `name` with its defaults, seeded where it draws random numbers
+    (scikit-learn's convention: a `random_state` parameter)."""
+    detector = detector_class(name)()
+    if "random_state" in detector.get_params():
+        detector.set_params(random_state=seed)
+    return detector
 
 
 def _fit_with_threshold(
@@ -114,7 +112,7 @@ def _fit_with_threshold(
         oof[held_idx] = (
             make_detector(name, config.seed)
             .fit(X[fit_idx], np.zeros(len(fit_idx), bool))
-            .decision_function(X[held_idx])
+            .anomaly_score(X[held_idx])
         )
     detector = make_detector(name, config.seed).fit(X, np.zeros(len(X), bool))
     return detector, deployable_threshold(oof, config.quantile)
@@ -139,7 +137,7 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
     chambers = train.chamber[working]
     out: list[TrainedDetector] = []
     for name in config.detectors:
-        if name == ResponseRatioDetector.name:
+        if name == DetectorKind.RESPONSE_RATIO:
             X = views.response[working]
             det, thr = _fit_with_threshold(name, X, chambers, config)
             out.append(TrainedDetector(name, det, "response", None, thr))

@@ -1,0 +1,118 @@
+"""Learned state on disk without pickle: JSON, safetensors and skops files.
+
+The one place that reads and writes the files of a models folder. Every reader turns a
+missing, foreign or tampered file into one `InvalidInput` line naming the file, so a
+damaged models folder never ends in a traceback. scikit-learn objects go through skops
+and load only when every type they contain is listed as trusted by the caller.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import skops.io as sio  # type: ignore[import-untyped]  # skops ships no type hints
+import torch
+from safetensors.numpy import load_file as _load_arrays
+from safetensors.numpy import save_file as _save_arrays
+from safetensors.torch import load_file as _load_tensors
+from safetensors.torch import save_file as _save_tensors
+
+from punctures.errors import InvalidInput
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write through a temporary file, so a reader never sees half a card."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InvalidInput(
+            str(path), "missing; is this a folder written by `punctures train`?"
+        ) from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InvalidInput(str(path), "is not valid JSON") from None
+    if not isinstance(data, dict):
+        raise InvalidInput(str(path), "is not a JSON object")
+    return data
+
+
+def save_arrays(path: Path, arrays: Mapping[str, Any]) -> None:
+    """float64 arrays into one safetensors file."""
+    _save_arrays(
+        {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}, str(path)
+    )
+
+
+def load_arrays(path: Path, names: Sequence[str] = ()) -> dict[str, np.ndarray]:
+    """A safetensors file's arrays; each of `names` must be there."""
+    try:
+        arrays = _load_arrays(str(path))
+    except FileNotFoundError:
+        raise InvalidInput(str(path), "missing from the models folder") from None
+    except Exception:  # safetensors raises its own error types for a foreign file
+        raise InvalidInput(
+            str(path), "is not a safetensors file (pickles are never loaded)"
+        ) from None
+    missing = [n for n in names if n not in arrays]
+    if missing:
+        raise InvalidInput(str(path), f"lacks {', '.join(missing)}; retrain the models")
+    return arrays
+
+
+def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor]) -> None:
+    _save_tensors({k: v.contiguous() for k, v in tensors.items()}, str(path))
+
+
+def load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    try:
+        return _load_tensors(str(path))
+    except FileNotFoundError:
+        raise InvalidInput(str(path), "missing from the models folder") from None
+    except Exception:  # safetensors raises its own error types for a foreign file
+        raise InvalidInput(
+            str(path), "is not a safetensors file (pickles are never loaded)"
+        ) from None
+
+
+def save_skops(path: Path, obj: Any) -> None:
+    sio.dump(obj, path)
+
+
+def load_skops(path: Path, trusted: Sequence[str]) -> Any:
+    """A skops file whose non-default types are all in `trusted`, else refused."""
+    try:
+        untrusted = sio.get_untrusted_types(file=path)
+    except FileNotFoundError:
+        raise InvalidInput(str(path), "missing from the models folder") from None
+    except (zipfile.BadZipFile, OSError, ValueError, KeyError):
+        raise InvalidInput(
+            str(path), "is not a skops model file (pickles are never loaded)"
+        ) from None
+    unexpected = [t for t in untrusted if t not in trusted]
+    if unexpected:
+        raise InvalidInput(
+            str(path), f"contains types this toolkit does not trust: {', '.join(unexpected)}"
+        )
+    return sio.load(path, trusted=list(trusted))
+
+
+__all__ = [
+    "load_arrays",
+    "load_skops",
+    "load_tensors",
+    "read_json",
+    "save_arrays",
+    "save_skops",
+    "save_tensors",
+    "write_json",
+]
