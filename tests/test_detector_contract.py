@@ -1,5 +1,5 @@
 """Every registered detector keeps scikit-learn's outlier-detector contract and its own
-state on disk."""
+state on disk; the paper rule's multiplier comes from the evaluation set-up."""
 
 from __future__ import annotations
 
@@ -18,8 +18,14 @@ from recorder_helpers import run_cli
 
 from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import DETECTORS, DetectorKind
+from punctures.pipeline.episodes import from_streams
+from punctures.pipeline.evaluation import EvaluationTarget, evaluate_detectors
 from punctures.pipeline.model_store import ModelSet, load_models, save_models
-from punctures.pipeline.training import TrainConfig, TrainedDetector
+from punctures.pipeline.training import TrainConfig, TrainedDetector, train_detectors
+from punctures.recorder.conditions import Condition
+from punctures.recorder.protocols import LOCALISATION
+from punctures.recorder.rig import EpisodeRequest
+from punctures.recorder.sim import SimulatedRig
 
 # small but real settings, so every detector fits in well under a second
 QUICK = {DetectorKind.AUTOENCODER: {"epochs": 300}, DetectorKind.IFOREST: {"n_estimators": 30}}
@@ -195,3 +201,41 @@ def test_damaged_state_files_are_refused_in_one_line(models_dir, tmp_path):
     (folder / "ocsvm.skops").unlink()
     with pytest.raises(InvalidInput, match=re.escape("ocsvm.skops: missing")):
         load_models(folder)
+
+
+def test_evaluation_target_carries_the_multiplier():
+    assert EvaluationTarget.parse("dataset3@1.0.0") == EvaluationTarget("dataset3@1.0.0", None)
+    assert EvaluationTarget.parse("dataset3@1.0.0:test=1.6") == EvaluationTarget(
+        "dataset3@1.0.0:test", 1.6
+    )
+    for bad in ("dataset3@1.0.0=high", "dataset3@1.0.0=-1", "dataset3@1.0.0=nan"):
+        with pytest.raises(InvalidInput, match=re.escape("dataset3@1.0.0")):
+            EvaluationTarget.parse(bad)
+    recipe = {"name": "dataset3", "parameters": {"paper_thresh": 1.6}}
+    assert EvaluationTarget("x@1.0.0").resolved_thresh(recipe) == 1.6
+    assert EvaluationTarget("x@1.0.0", 0.9).resolved_thresh(recipe) == 0.9  # given wins
+    # a recipe without the parameter gets the untuned 0.4, whatever its name
+    assert EvaluationTarget("dataset3@1.0.0").resolved_thresh({"name": "dataset3"}) == 0.4
+    with pytest.raises(InvalidInput, match="paper_thresh"):
+        EvaluationTarget("x@1.0.0").resolved_thresh({"parameters": {"paper_thresh": "high"}})
+
+
+def test_the_paper_rule_follows_the_given_multiplier_not_the_name():
+    requests = [
+        EpisodeRequest(LOCALISATION, c, Condition()) for c in (1, 2, 3, 4, 5) for _ in range(3)
+    ]
+    requests += [EpisodeRequest(LOCALISATION, c, Condition({c: 1.06})) for c in (1, 2, 3, 4, 5)]
+    episodes = from_streams(list(SimulatedRig(seed=2).run_many(requests)))
+    config = TrainConfig(detectors=("autoencoder",), selections=("ttest",), folds=3)
+    trained = train_detectors(episodes, config)
+
+    def paper_rules(thresh):
+        results = evaluate_detectors(trained, {"dataset3": episodes}, config, thresh)
+        return {r.rule: (r.rule_detail, r.threshold, r.scores) for r in results}
+
+    by_name = paper_rules(None)
+    assert by_name["paper"][0] == "0.4 x batch mean" and "paper-0.4" not in by_name
+    given = paper_rules({"dataset3": 1.6})
+    detail, threshold, scores = given["paper"]
+    assert detail == "1.6 x batch mean" and threshold == 1.6 * float(np.mean(scores))
+    assert given["paper-0.4"][1] == by_name["paper"][1]

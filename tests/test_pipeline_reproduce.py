@@ -177,6 +177,45 @@ def test_evaluate_cli_writes_a_report(quick, tmp_path):
     assert (tmp_path / "r" / "report.md").exists()
 
 
+def test_evaluate_cli_takes_the_paper_multiplier_with_the_split(quick, tmp_path):
+    cat = str(quick / "catalog.yaml")
+    report = tmp_path / "r"
+    result = run(
+        "evaluate",
+        str(quick / "models"),
+        "--on",
+        "dataset1@1.0.0:test=1.6",
+        "--report",
+        str(report),
+        "--catalog",
+        cat,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    metrics = json.loads((report / "metrics.json").read_text())
+    rules = {
+        m["rule"]: m["rule_detail"]
+        for m in metrics["detection"]
+        if (m["detector"], m["dataset"]) == ("autoencoder/ttest", "dataset1")
+    }
+    assert rules["paper"] == "1.6 x batch mean" and rules["paper-0.4"] == "0.4 x batch mean"
+    for bad, needle in (("dataset1@1.0.0=much", "'much'"), ("severity@1.0.0=1.6", "severity")):
+        _one_error_line(
+            run(
+                "evaluate",
+                str(quick / "models"),
+                "--on",
+                bad,
+                "--report",
+                str(tmp_path / "bad"),
+                "--catalog",
+                cat,
+                cwd=tmp_path,
+            ),
+            needle,
+        )
+
+
 def _one_error_line(result: subprocess.CompletedProcess[str], needle: str) -> None:
     assert result.returncode == 2, result.stderr
     assert needle in result.stderr

@@ -7,7 +7,7 @@ these, so the command line and the Python API do the same thing.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +16,11 @@ from punctures.apps.report import Evaluation
 from punctures.errors import InvalidInput
 from punctures.pipeline.data import open_split
 from punctures.pipeline.episodes import EpisodeSet
-from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
+from punctures.pipeline.evaluation import (
+    EvaluationTarget,
+    evaluate_detectors,
+    evaluate_severity,
+)
 from punctures.pipeline.model_store import ModelSet
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.training import TrainConfig, paper_features, train_detectors
@@ -76,21 +80,25 @@ def _is_severity_set(episodes: EpisodeSet) -> bool:
 
 def evaluate(
     models: ModelSet,
-    refs: list[str],
+    targets: Sequence[EvaluationTarget | str],
     catalog: Path | None = None,
     simulated: bool | None = None,
     progress: Callable[[str], None] | None = stderr,
 ) -> Evaluation:
-    """Evaluate on each `NAME@VERSION[:split]` (test split by default): detection sets
+    """Evaluate on each target (`NAME@VERSION[:split]`, test split by default, with the
+    paper rule's multiplier; a plain string is `EvaluationTarget.parse`d): detection sets
     by every detector, the severity set (pressure, several diameters) by the severity model."""
-    if not refs:
+    if not targets:
         raise InvalidInput("--on", "give at least one dataset version, e.g. --on dataset1@1.0.0")
     detection: dict[str, EpisodeSet] = {}
     thresh: dict[str, float] = {}
     severity = None
     names: dict[str, str] = {}
     simulated_data = False
-    for ref in refs:
+    for target in targets:
+        if isinstance(target, str):
+            target = EvaluationTarget.parse(target)
+        ref = target.ref
         episodes, entry = open_split(ref, catalog)
         names[entry.name] = episodes.name
         kinds = episodes.extra.get("rig_kind")  # unknown provenance counts as simulated
@@ -101,17 +109,15 @@ def evaluate(
                     ref,
                     "is a severity set but the models have no severity model; train with --severity",
                 )
+            if target.paper_thresh is not None:
+                raise InvalidInput(
+                    ref, "is a severity set; a paper threshold applies to detection sets only"
+                )
             _say(progress, f"severity model on {episodes.name}: {len(episodes)} episodes")
             severity = evaluate_severity(models.severity, episodes, models.config, episodes.name)
         else:
             detection[entry.name] = episodes
-            value = (
-                entry.recipe.get("parameters", {}).get("paper_thresh")
-                if isinstance(entry.recipe, dict)
-                else None
-            )
-            if value is not None:
-                thresh[entry.name] = float(value)
+            thresh[entry.name] = target.resolved_thresh(entry.recipe)
     _say(progress, f"detectors on {', '.join(detection) or 'nothing'}")
     results = evaluate_detectors(models.detectors, detection, models.config, thresh)
     return Evaluation(

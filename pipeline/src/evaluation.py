@@ -1,20 +1,74 @@
-"""Scoring trained models on dataset splits: detection metrics and severity error."""
+"""Scoring trained models on dataset splits: detection metrics and severity error.
+
+What to evaluate on is an `EvaluationTarget`: a split reference and, for the paper's
+batch-relative rule, its multiplier `thresh`. The multiplier is part of the evaluation
+set-up, given with the split (`reproduce` declares the paper's; `punctures evaluate
+--on dataset3@1.0.0=1.6`) or taken from the dataset's recipe (`parameters.paper_thresh`),
+else the paper's untuned 0.4; never guessed from a dataset's name.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from sklearn import metrics  # type: ignore[import-untyped]  # scikit-learn ships no hints
 
+from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.severity import SeverityModel
-from punctures.pipeline.thresholds import (
-    DEFAULT_PAPER_THRESH,
-    batch_relative_threshold,
-    paper_thresh_for,
-)
+from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, batch_relative_threshold
 from punctures.pipeline.training import TrainConfig, TrainedDetector, feature_views, paper_features
+
+
+@dataclass(frozen=True)
+class EvaluationTarget:
+    """One split to evaluate on and the paper rule's multiplier for it.
+
+    `ref` is `NAME@VERSION[:split]` (test split by default). `paper_thresh` None means:
+    the recipe's `parameters.paper_thresh` if it has one, else `DEFAULT_PAPER_THRESH`.
+    """
+
+    ref: str
+    paper_thresh: float | None = None
+
+    def __post_init__(self) -> None:
+        t = self.paper_thresh
+        if t is not None and not (isinstance(t, (int, float)) and math.isfinite(t) and t > 0):
+            raise InvalidInput(self.ref, f"paper threshold {t!r} is not a positive number")
+
+    @classmethod
+    def parse(cls, text: str) -> EvaluationTarget:
+        """`dataset3@1.0.0`, `dataset3@1.0.0:test` or, with the multiplier, `...=1.6`."""
+        ref, sep, value = text.partition("=")
+        if not sep:
+            return cls(text)
+        try:
+            thresh = float(value)
+        except ValueError:
+            raise InvalidInput(
+                text, f"{value!r} after '=' is not a number (the paper rule's multiplier)"
+            ) from None
+        return cls(ref, thresh)
+
+    def resolved_thresh(self, recipe: Any) -> float:
+        """The multiplier: this target's, else the recipe's `parameters.paper_thresh`,
+        else the paper's untuned default."""
+        if self.paper_thresh is not None:
+            return float(self.paper_thresh)
+        parameters = recipe.get("parameters") if isinstance(recipe, Mapping) else None
+        value = parameters.get("paper_thresh") if isinstance(parameters, Mapping) else None
+        if value is None:
+            return DEFAULT_PAPER_THRESH
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise InvalidInput(
+                self.ref, f"the recipe's parameters.paper_thresh {value!r} is not a number"
+            ) from None
 
 
 @dataclass
@@ -36,7 +90,7 @@ class DetectionResult:
     def accuracy(self) -> float:
         return float(metrics.accuracy_score(self.labels, self.predicted))
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         y, p = self.labels, self.predicted
         both = len(np.unique(y)) == 2
         cm = metrics.confusion_matrix(y, p, labels=[False, True])
@@ -71,36 +125,32 @@ def evaluate_detectors(
     trained: list[TrainedDetector],
     datasets: dict[str, EpisodeSet],
     config: TrainConfig,
-    paper_thresh: dict[str, float] | None = None,
+    paper_thresh: Mapping[str, float] | None = None,
 ) -> list[DetectionResult]:
     """Every detector on every dataset, by both threshold rules where they apply.
 
-    `paper_thresh` gives the paper rule's `thresh` per dataset (a recipe's
-    `parameters.paper_thresh`); by default it follows the dataset's name.
+    `paper_thresh` gives the paper rule's `thresh` per dataset (see `EvaluationTarget`);
+    a dataset it does not name gets `DEFAULT_PAPER_THRESH`.
     """
     out: list[DetectionResult] = []
     for name, episodes in datasets.items():
         views = feature_views(episodes, config)
+        thresh = (paper_thresh or {}).get(name, DEFAULT_PAPER_THRESH)
         for t in trained:
             scores = t.detector.anomaly_score(t.inputs(views))
-            common = {
-                "key": t.key,
-                "dataset": name,
-                "labels": episodes.is_punctured,
-                "scores": scores,
-                "chamber": episodes.chamber,
-                "episode_id": episodes.episode_id,
-            }
-            for rule, detail, threshold in _rules(
-                t, scores, (paper_thresh or {}).get(name, paper_thresh_for(name))
-            ):
+            for rule, detail, threshold in _rules(t, scores, thresh):
                 out.append(
                     DetectionResult(
+                        key=t.key,
+                        dataset=name,
                         rule=rule,
                         rule_detail=detail,
                         threshold=threshold,
+                        labels=episodes.is_punctured,
+                        scores=scores,
                         predicted=scores >= threshold,
-                        **common,
+                        chamber=episodes.chamber,
+                        episode_id=episodes.episode_id,
                     )
                 )
     return out
@@ -136,7 +186,7 @@ class SeverityResult:
     predicted: np.ndarray  # from the IMU
     features: np.ndarray = field(repr=False)  # the model's standardised inputs, for the PCA figure
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         per_d = {
             f"{d:g}": {
                 "alpha_mean": float(self.alpha[self.diameter_mm == d].mean()),

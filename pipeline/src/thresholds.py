@@ -6,6 +6,8 @@
   of working and punctured episodes in it, so it cannot run on a robot. It is defined
   for non-negative scores (the autoencoder's reconstruction error); the one-class SVM
   and the isolation forest keep their own decision boundary, as the paper used them.
+  `thresh` belongs to the evaluation set-up (`evaluation.EvaluationTarget`: a recipe's
+  `parameters.paper_thresh`, or given with the split), never to a dataset's name.
 - `deployable`: a fixed threshold set from training data alone: the `quantile` of
   out-of-fold scores of the working training episodes (each scored by a model that did
   not see it, so the threshold reflects unseen working episodes).
@@ -15,15 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-PAPER_THRESH = {"dataset1": 0.4, "dataset2": 0.4, "dataset3": 1.6}
+# the paper's untuned multiplier (Datasets 1 and 2); a split that names none gets it
 DEFAULT_PAPER_THRESH = 0.4
 RULES = ("paper", "deployable")
-
-
-def paper_thresh_for(dataset_name: str) -> float:
-    """The paper's `thresh` for a dataset name such as `dataset3` or `dataset3@1.0.0`."""
-    base = dataset_name.split("@", 1)[0].split(":", 1)[0]
-    return PAPER_THRESH.get(base, DEFAULT_PAPER_THRESH)
 
 
 def batch_relative_threshold(scores: np.ndarray, thresh: float) -> float:

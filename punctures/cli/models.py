@@ -59,7 +59,11 @@ def train(
 def evaluate(
     models: Path = typer.Argument(..., help="Folder written by `punctures train`."),
     on: list[str] = typer.Option(
-        ..., "--on", help="NAME@VERSION[:split] to evaluate on (test split by default); repeat."
+        ...,
+        "--on",
+        help="NAME@VERSION[:split][=THRESH] to evaluate on (test split by default); repeat. "
+        "THRESH is the paper rule's multiplier of the batch mean (e.g. dataset3@1.0.0=1.6); "
+        "without it, the recipe's parameters.paper_thresh, else 0.4.",
     ),
     report: Path = typer.Option(
         ..., "--report", help="Folder for report.md, metrics.json and figures."
@@ -72,11 +76,13 @@ def evaluate(
     """Evaluate trained models and write the report beside the paper's numbers."""
     from punctures.apps import workflow
     from punctures.apps.report import side_by_side, write_report
+    from punctures.pipeline.evaluation import EvaluationTarget
     from punctures.pipeline.model_store import load_models
 
+    targets = [EvaluationTarget.parse(text) for text in on]
     loaded = load_models(models)
     check_output_dir("--report", report)
-    evaluation = workflow.evaluate(loaded, list(on), catalog)
+    evaluation = workflow.evaluate(loaded, targets, catalog)
     path = write_report(evaluation, report)
     rows = side_by_side(evaluation)
     if json:
