@@ -12,9 +12,10 @@ import struct
 from binascii import crc_hqx
 from dataclasses import dataclass, field
 
+from punctures.recorder.kinds import N_CHAMBERS
+
 PROTO_VERSION = 1
 BAUD = 1_000_000
-N_CHAMBERS = 7
 FRAME_MAX_PAYLOAD = 64
 HEADER = 3
 CRC_BYTES = 2
@@ -100,7 +101,7 @@ CONFIG_FIELDS = (
 )
 
 _IMU = struct.Struct("<II6h")
-_PRESSURE = struct.Struct("<IIB7H")
+_PRESSURE = struct.Struct(f"<IIB{N_CHAMBERS}H")
 _FORCE = struct.Struct("<IIi")
 _VALVE = struct.Struct("<IBBBB")
 _EPISODE = struct.Struct("<QBB")
@@ -290,9 +291,13 @@ def decode_hello(body: bytes) -> Hello:
     cmd_seq, version = struct.unpack_from("<HH", body)
     if version != PROTO_VERSION or len(body) < _HELLO.size:
         return Hello(cmd_seq, version, 0, 0, 0, 0, 0, 0, 0, "")
-    fields = _HELLO.unpack_from(body)
-    name = body[_HELLO.size : _HELLO.size + fields[-1]].decode("ascii", "replace")
-    return Hello(*fields[:-1], firmware=name)
+    (_, _, n_chambers, caps, max_pulse, max_inflate, min_hb, max_hb, t_us, name_len) = (
+        _HELLO.unpack_from(body)
+    )
+    name = body[_HELLO.size : _HELLO.size + name_len].decode("ascii", "replace")
+    return Hello(
+        cmd_seq, version, n_chambers, caps, max_pulse, max_inflate, min_hb, max_hb, t_us, name
+    )
 
 
 def decode_imu(body: bytes) -> tuple[int, int, tuple[int, ...]]:
