@@ -152,7 +152,7 @@ def test_saved_models_load_without_pickle_and_score_the_same(quick, tmp_path):
     for a, b in zip(models.detectors, again.detectors, strict=True):
         if a.feature_set == "paper60":
             np.testing.assert_allclose(
-                a.detector.decision_function(x), b.detector.decision_function(x), rtol=1e-9
+                a.detector.anomaly_score(x), b.detector.anomaly_score(x), rtol=1e-9
             )
         assert a.threshold == pytest.approx(b.threshold)
 
@@ -175,6 +175,45 @@ def test_evaluate_cli_writes_a_report(quick, tmp_path):
     d3 = next(r for r in rows if r["result"] == "autoencoder, Dataset 3")
     assert "at thresh 1.6" in d3["paper_rule"]
     assert (tmp_path / "r" / "report.md").exists()
+
+
+def test_evaluate_cli_takes_the_paper_multiplier_with_the_split(quick, tmp_path):
+    cat = str(quick / "catalog.yaml")
+    report = tmp_path / "r"
+    result = run(
+        "evaluate",
+        str(quick / "models"),
+        "--on",
+        "dataset1@1.0.0:test=1.6",
+        "--report",
+        str(report),
+        "--catalog",
+        cat,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    metrics = json.loads((report / "metrics.json").read_text())
+    rules = {
+        m["rule"]: m["rule_detail"]
+        for m in metrics["detection"]
+        if (m["detector"], m["dataset"]) == ("autoencoder/ttest", "dataset1")
+    }
+    assert rules["paper"] == "1.6 x batch mean" and rules["paper-0.4"] == "0.4 x batch mean"
+    for bad, needle in (("dataset1@1.0.0=much", "'much'"), ("severity@1.0.0=1.6", "severity")):
+        _one_error_line(
+            run(
+                "evaluate",
+                str(quick / "models"),
+                "--on",
+                bad,
+                "--report",
+                str(tmp_path / "bad"),
+                "--catalog",
+                cat,
+                cwd=tmp_path,
+            ),
+            needle,
+        )
 
 
 def _one_error_line(result: subprocess.CompletedProcess[str], needle: str) -> None:
