@@ -2,7 +2,8 @@
 
 On dataset splits (`EpisodeSet`, `read_split`): `extract` computes the sixty features,
 `ttest_ranking` and `working_only_selection` choose the ones a model uses, `Detector`
-is the one interface of the puncture detectors (`DETECTORS` by key), `SeverityModel`
+is the one interface of the puncture detectors, scikit-learn's outlier-detector contract
+(`DetectorKind` names them, `detector_class` finds one's class), `SeverityModel`
 predicts the severity alpha, `train_detectors` trains them under a `TrainConfig`,
 `evaluate_detectors` and `evaluate_severity` score them on test splits, and
 `save_models` / `load_models` keep a `ModelSet` on disk without pickle. The applications
@@ -20,13 +21,14 @@ from typing import TYPE_CHECKING
 from punctures.lazy import lazy_exports
 
 __all__ = [
-    "DETECTORS",
     "Detector",
+    "DetectorKind",
     "EpisodeSet",
     "ModelSet",
     "Selection",
     "SeverityModel",
     "TrainConfig",
+    "detector_class",
     "evaluate_detectors",
     "evaluate_severity",
     "extract",
@@ -39,7 +41,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from punctures.pipeline.detectors import DETECTORS, Detector
+    from punctures.pipeline.detectors import Detector, DetectorKind, detector_class
     from punctures.pipeline.episodes import EpisodeSet, read_split
     from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
     from punctures.pipeline.features import extract
@@ -51,7 +53,7 @@ else:
     __getattr__, __dir__ = lazy_exports(
         __name__,
         {
-            "detectors": ["DETECTORS", "Detector"],
+            "detectors": ["Detector", "DetectorKind", "detector_class"],
             "episodes": ["EpisodeSet", "read_split"],
             "evaluation": ["evaluate_detectors", "evaluate_severity"],
             "features": ["extract"],

@@ -5,8 +5,10 @@
 (`punctures.recorder.sim`, a seeded physics model) and the serial rig
 (`punctures.recorder.serial`, an Arduino Mega 2560 over USB). `open_rig` opens either
 from a `--rig` value. A `Protocol` perturbs one chamber; a `Plan` lists a campaign's
-episodes; `record_campaign` runs a plan into a campaign folder of MCAP session files,
-which `read_session` reads back and `check_path` checks. Formats:
+episodes; `record_campaign` runs a plan on a rig into a campaign folder of MCAP session
+files, through a `CampaignRecorder`, the one way episodes are written (`record_episodes`
+keeps episodes a caller ran itself, as the diagnosis sweep does); `read_session` reads a
+session back and `check_path` checks a file or campaign. Formats:
 docs/recording-format.md.
 
 Every name loads its module on first use (`punctures.lazy`).
@@ -21,6 +23,7 @@ from punctures.lazy import lazy_exports
 __all__ = [
     "CHAMBERS",
     "N_CHAMBERS",
+    "CampaignRecorder",
     "CheckReport",
     "Condition",
     "EpisodeRequest",
@@ -41,9 +44,11 @@ __all__ = [
     "open_rig",
     "read_session",
     "record_campaign",
+    "record_episodes",
 ]
 
 if TYPE_CHECKING:
+    from punctures.recorder.campaign_recorder import CampaignRecorder, record_episodes
     from punctures.recorder.check import CheckReport, check_path
     from punctures.recorder.conditions import Condition
     from punctures.recorder.kinds import CHAMBERS, N_CHAMBERS, ProblemKind, Valve
@@ -58,6 +63,7 @@ else:
     __getattr__, __dir__ = lazy_exports(
         __name__,
         {
+            "campaign_recorder": ["CampaignRecorder", "record_episodes"],
             "check": ["CheckReport", "check_path"],
             "conditions": ["Condition"],
             "kinds": ["CHAMBERS", "N_CHAMBERS", "ProblemKind", "Valve"],
