@@ -1,11 +1,13 @@
-"""Reading YAML the one safe way, with errors that name the file and line."""
+"""Reading YAML the one safe way, with errors that name the file and line.
+
+PyYAML is imported by the functions, not the module: the command line's modules import
+this one, and `punctures --help` reads no YAML.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from punctures.errors import InvalidInput
 
@@ -21,6 +23,8 @@ def load_yaml(path: str | Path) -> Any:
         raise InvalidInput(str(p), "not a UTF-8 text file; give a YAML file") from None
     except OSError as err:
         raise InvalidInput(str(p), f"cannot read: {err.strerror}") from None
+    import yaml
+
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as err:
@@ -32,4 +36,6 @@ def load_yaml(path: str | Path) -> Any:
 
 def dump_yaml(data: Any) -> str:
     """YAML text with keys in the given order, for files people read and diff."""
+    import yaml
+
     return yaml.safe_dump(data, sort_keys=False, allow_unicode=True)

@@ -6,7 +6,6 @@ import json
 from typing import Any
 
 import typer
-import yaml
 
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import Condition, parse_puncture
@@ -14,6 +13,8 @@ from punctures.recorder.conditions import Condition, parse_puncture
 
 def parse_settings(items: list[str], option: str = "--set") -> dict[str, Any]:
     """`FIELD=VALUE` pairs; values are read as YAML scalars (numbers, true/false, text)."""
+    import yaml  # here: the CLI's modules import this one, and --help parses nothing
+
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
