@@ -42,10 +42,11 @@ from punctures.datasets.catalog import (
     save_catalog,
     sha256_file,
 )
-from punctures.datasets.reader import Episode, LeftOut, ReadReport, find_sessions, read_folders
+from punctures.datasets.reader import Episode, LeftOut, ReadReport, read_folders
 from punctures.datasets.recipes import Recipe, check_name
 from punctures.datasets.splits import assign
 from punctures.errors import DamagedData, InvalidInput
+from punctures.recorder.campaign_dir import session_files
 
 BATCH_EPISODES = 64
 
@@ -101,7 +102,7 @@ def build_dataset(
     for folder in folders:
         if not folder.is_dir():
             raise InvalidInput("--from", f"{folder} is not a folder of recordings")
-        if not find_sessions(folder):
+        if not session_files(folder, depth=None):
             raise InvalidInput(
                 "--from",
                 f"{folder} holds no session-*.mcap recordings; record a campaign with "

@@ -32,6 +32,8 @@ import numpy as np
 from punctures.datasets.mcap_scan import McapStream
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
+from punctures.recorder import units
+from punctures.recorder.campaign_dir import session_files
 from punctures.recorder.mcap_reader import ChannelMessages
 from punctures.recorder.session_reader import COUNT_FIELDS, LABEL_FIELDS, decode_channel
 from punctures.yamlio import load_yaml
@@ -155,18 +157,13 @@ _COUNT_OF = {
 }
 
 
-def find_sessions(folder: Path) -> list[Path]:
-    """Session files under `folder` (a campaign folder or a folder of them), sorted."""
-    return sorted(folder.rglob(fmt.SESSION_GLOB), key=lambda p: p.relative_to(folder).as_posix())
-
-
 def read_folders(folders: list[Path], report: ReadReport) -> Iterator[Episode]:
     """Every valid episode of the session files under `folders`, in a fixed order:
     folders as given, campaign folders by path, files by name, episodes as recorded.
     Sources are named `<campaign folder>/<file>`, so the rows do not depend on where
     the recordings sit on disk."""
     for folder in folders:
-        for campaign_dir in sorted({p.parent for p in find_sessions(folder)}):
+        for campaign_dir in sorted({p.parent for p in session_files(folder, depth=None)}):
             yield from read_campaign(campaign_dir, report, base=campaign_dir.parent)
 
 
@@ -174,7 +171,7 @@ def read_campaign(folder: Path, report: ReadReport, base: Path) -> Iterator[Epis
     """One campaign folder's episodes; planned episodes found nowhere are reported."""
     seen: set[int] = set()
     campaign = ""
-    for path in sorted(folder.glob(fmt.SESSION_GLOB)):
+    for path in session_files(folder):
         for item in read_session(path, report, path.relative_to(base).as_posix()):
             seen.add(item.index)
             yield item
@@ -386,10 +383,7 @@ def _finish(
         return None, f"IMU rate {measured:.1f} Hz measured, {declared:g} Hz declared"
     ds = np.diff(seq.astype(np.int64))
     # one contiguous float32 row per axis: what the Parquet list columns need
-    imu_si = np.empty((6, len(t)), np.float32)
-    for k, axis in enumerate("xyz"):
-        imu_si[k] = d[f"accel_{axis}"] * d["accel_scale"]
-        imu_si[3 + k] = d[f"gyro_{axis}"] * d["gyro_scale"]
+    imu_si = units.imu_si(d, np.float32)
     ep = Episode(
         episode_id=name,
         index=acc.index,
@@ -418,12 +412,11 @@ def _finish(
     if joined["pressure"] is not None:
         pt, _, pd = joined["pressure"]
         ep.pressure_t_ns = pt
-        counts = pd["counts"].astype(np.float64)
-        ep.pressure_kpa = (counts - pd["offset_counts"][:, None]) * pd["scale_kpa"][:, None]
+        ep.pressure_kpa = units.pressure_kpa(pd)
     if joined["force"] is not None:
         ft, _, fd = joined["force"]
         ep.force_t_ns = ft
-        ep.force_n = (fd["counts"].astype(np.float64) - fd["offset_counts"]) * fd["scale_n"]
+        ep.force_n = units.force_n(fd)
     return ep, ""
 
 

@@ -64,8 +64,13 @@ def identity_of(plan: Plan, seed: int, rig: str) -> Identity:
     return Identity(plan.name, plan.sha256(), seed, rig, plan.count)
 
 
-def session_files(folder: Path) -> list[Path]:
-    return sorted(folder.glob(fmt.SESSION_GLOB))
+def session_files(folder: Path, depth: int | None = 0) -> list[Path]:
+    """Session files, sorted by path (a campaign's in recording order): those of the
+    campaign folder `folder` (depth 0), of the folders `depth` levels inside it, or of
+    every folder under it at any depth (None)."""
+    if depth is None:
+        return sorted(folder.rglob(fmt.SESSION_GLOB))
+    return sorted(folder.glob("/".join(["*"] * depth + [fmt.SESSION_GLOB])))
 
 
 def read_manifest(folder: Path) -> dict[str, Any] | None:

@@ -3,7 +3,7 @@
 Only complete episodes are shown (closed by their END boundary, every announced message
 present): a fragment cut by a crash is either superseded by a later session's copy or
 is not an episode at all (docs/recording-format.md). Values are converted to SI with the
-scales each message carries, exactly as the datasets stage does.
+scales each message carries by `recorder.units`, the conversion the datasets stage uses.
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
+from punctures.recorder import units
+from punctures.recorder.campaign_dir import session_files
 from punctures.recorder.session_reader import SessionRead, decode_channel, read_session
 from punctures.viewer.model import Episode
 
@@ -24,11 +26,12 @@ VALVE_KIND_OF_ENUM = {
 }
 
 
-def session_files(folder: Path) -> list[Path]:
-    """A campaign folder's session files in recording order, or those of every campaign
-    folder inside it (the `recordings/` folder of `punctures reproduce`)."""
-    files = sorted(folder.glob("session-*.mcap")) or sorted(folder.glob("*.mcap"))
-    return files or sorted(folder.glob("*/session-*.mcap"))
+def recording_files(folder: Path) -> list[Path]:
+    """A campaign folder's session files in recording order, else the folder's MCAP files,
+    else the session files of every campaign folder inside it (the `recordings/` folder
+    of `punctures reproduce`)."""
+    files = session_files(folder) or sorted(folder.glob("*.mcap"))
+    return files or session_files(folder, depth=1)
 
 
 def read_recordings(paths: list[Path]) -> tuple[list[Episode], list[str]]:
@@ -56,11 +59,17 @@ def _window(t: np.ndarray, start: int, end: int) -> slice:
     return slice(int(np.searchsorted(t, start, "left")), int(np.searchsorted(t, end, "right")))
 
 
-def _sorted(session: SessionRead, topic: str) -> tuple[np.ndarray, object] | None:
+def _sorted(
+    session: SessionRead, topic: str, layout: msg.FixedLayout
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(log times, decoded messages) of a channel in log-time order; None when empty."""
     ch = session.channel(topic)
     if ch is None or not len(ch):
         return None
-    return np.asarray(ch.log_time, dtype=np.int64), ch
+    t = np.asarray(ch.log_time, dtype=np.int64)
+    decoded = decode_channel(ch, layout)
+    order = np.argsort(t, kind="stable")
+    return t[order], decoded[order]
 
 
 def _channel_meta(session: SessionRead, topic: str) -> dict[str, str]:
@@ -71,39 +80,18 @@ def _channel_meta(session: SessionRead, topic: str) -> dict[str, str]:
 
 
 def _episodes(session: SessionRead) -> tuple[list[Episode], int]:
-    imu_ch = _sorted(session, fmt.TOPIC_IMU)
+    imu_ch = _sorted(session, fmt.TOPIC_IMU, msg.IMU)
     if imu_ch is None:
         return [], sum(1 for e in session.episodes)
-    t_imu, ch = imu_ch
-    imu = decode_channel(ch, msg.IMU)
-    order = np.argsort(t_imu, kind="stable")
-    t_imu, imu = t_imu[order], imu[order]
-    accel = np.column_stack([imu[f"accel_{a}"] * imu["accel_scale"] for a in "xyz"])
-    gyro = np.column_stack([imu[f"gyro_{a}"] * imu["gyro_scale"] for a in "xyz"])
-
-    valves = _sorted(session, fmt.TOPIC_VALVES)
-    if valves is not None:
-        t_v, vch = valves
-        v = decode_channel(vch, msg.VALVE)
-        o = np.argsort(t_v, kind="stable")
-        t_v, v = t_v[o], v[o]
-    pressure = _sorted(session, fmt.TOPIC_PRESSURE)
-    if pressure is not None:
-        t_p, pch = pressure
-        n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", "7"))
-        p = decode_channel(pch, msg.pressure_layout(n_ch))
-        o = np.argsort(t_p, kind="stable")
-        t_p, p = t_p[o], p[o]
-        kpa = (p["counts"].astype(np.float64) - p["offset_counts"][:, None]) * p["scale_kpa"][
-            :, None
-        ]
-    force = _sorted(session, fmt.TOPIC_FORCE)
-    if force is not None:
-        t_f, fch = force
-        f = decode_channel(fch, msg.FORCE)
-        o = np.argsort(t_f, kind="stable")
-        t_f, f = t_f[o], f[o]
-        newton = (f["counts"].astype(np.float64) - f["offset_counts"]) * f["scale_n"]
+    t_imu, imu = imu_ch
+    si = units.imu_si(imu)
+    accel, gyro = np.ascontiguousarray(si[:3].T), np.ascontiguousarray(si[3:].T)
+    valves = _sorted(session, fmt.TOPIC_VALVES, msg.VALVE)
+    n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", "7"))
+    pressure = _sorted(session, fmt.TOPIC_PRESSURE, msg.pressure_layout(n_ch))
+    kpa = None if pressure is None else units.pressure_kpa(pressure[1])
+    force = _sorted(session, fmt.TOPIC_FORCE, msg.FORCE)
+    newton = None if force is None else units.force_n(force[1])
 
     out: list[Episode] = []
     skipped = 0
@@ -137,6 +125,7 @@ def _episodes(session: SessionRead) -> tuple[list[Episode], int]:
             },
         )
         if valves is not None:
+            t_v, v = valves
             wv = _window(t_v, start, end)
             ep.valve_t_ns = t_v[wv]
             ep.valve_chamber = v["chamber"][wv].astype(int)
@@ -144,13 +133,13 @@ def _episodes(session: SessionRead) -> tuple[list[Episode], int]:
                 [VALVE_KIND_OF_ENUM.get(int(k), "?") for k in v["valve"][wv]], dtype=object
             )
             ep.valve_open = v["open"][wv].astype(bool)
-        if pressure is not None:
-            wp = _window(t_p, start, end)
+        if pressure is not None and kpa is not None:
+            wp = _window(pressure[0], start, end)
             if wp.stop > wp.start:
-                ep.pressure_t_ns, ep.pressure_kpa = t_p[wp], kpa[wp]
-        if force is not None:
-            wf = _window(t_f, start, end)
+                ep.pressure_t_ns, ep.pressure_kpa = pressure[0][wp], kpa[wp]
+        if force is not None and newton is not None:
+            wf = _window(force[0], start, end)
             if wf.stop > wf.start:
-                ep.force_t_ns, ep.force_n = t_f[wf], newton[wf]
+                ep.force_t_ns, ep.force_n = force[0][wf], newton[wf]
         out.append(ep)
     return out, skipped

@@ -13,7 +13,7 @@ from punctures.errors import InvalidInput
 from punctures.viewer.filters import EpisodeFilter, apply_filter, check_filter, summarise
 from punctures.viewer.model import ViewData
 from punctures.viewer.read_dataset import check_ref_shape, read_dataset_ref, read_split_file
-from punctures.viewer.read_mcap import read_recordings, session_files
+from punctures.viewer.read_mcap import read_recordings, recording_files
 from punctures.viewer.read_report import (
     filter_report,
     keep_reported,
@@ -41,7 +41,7 @@ def source_kind(source: str) -> str:
     if path.is_dir():
         if report_folder(path) is not None:
             return "report"
-        if session_files(path):
+        if recording_files(path):
             return "recording"
         raise InvalidInput(
             source, f"is a folder with no recording or report in it; SOURCE is {KINDS}"
@@ -58,7 +58,7 @@ def load_source(source: str, flt: EpisodeFilter, catalog: Path | None = None) ->
     kind = source_kind(source)
     path = Path(source)
     if kind == "recording":
-        files = [path] if path.is_file() else session_files(path)
+        files = [path] if path.is_file() else recording_files(path)
         episodes, notes = read_recordings(files)
         shown = apply_filter(episodes, flt, source)
         return ViewData("recording", path.name, shown, notes=notes)
