@@ -300,8 +300,8 @@ def test_output_folders_are_checked_before_any_work(quick, tmp_path):
 
 
 def test_split_without_the_needed_columns(quick, tmp_path):
+    from punctures.datasets.split_format import read_split
     from punctures.errors import InvalidInput
-    from punctures.pipeline.episodes import read_split
 
     catalog = yaml.safe_load((quick / "catalog.yaml").read_text())
     entry = next(d for d in catalog["datasets"] if d["name"] == "dataset2")

@@ -6,7 +6,7 @@ Two passes, so the build streams (memory does not grow with the campaign):
    window fits, and append their rows to a temporary Arrow IPC file in batches; only the
    labels needed to split stay in memory.
 2. Assign splits (`splits.assign`), then read the temporary file back batch by batch and
-   write each split's rows, in reading order, with `parquet_io.SplitWriter`.
+   write each split's rows, in reading order, with `split_format.SplitWriter`.
 
 Everything is written inside a temporary folder under the catalog's folder; only when
 the splits are complete and hashed is the folder renamed to `<name>/<version>/`, and the
@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
-from punctures.datasets import parquet_io
+from punctures.datasets import split_format
 from punctures.datasets.catalog import (
     LEFT_OUT_LISTED,
     Catalog,
@@ -43,7 +44,7 @@ from punctures.datasets.catalog import (
     sha256_file,
 )
 from punctures.datasets.reader import Episode, LeftOut, ReadReport, read_folders
-from punctures.datasets.recipes import Recipe, check_name
+from punctures.datasets.recipes import Recipe, Window, check_name
 from punctures.datasets.splits import assign
 from punctures.errors import DamagedData, InvalidInput
 from punctures.recorder.campaign_dir import session_files
@@ -121,6 +122,28 @@ def build_dataset(
         shutil.rmtree(work, ignore_errors=True)
 
 
+def window_of(ep: Episode, window: Window) -> tuple[int, int] | str:
+    """(first, last + 1) IMU sample indices of the recipe's window, or why it has none."""
+    if window.anchor == "episode_start":
+        anchor = ep.start_ns
+    else:
+        mine = (ep.valve_chamber == ep.chamber) & (ep.valve_kind == 0) & ep.valve_open
+        if not mine.any():
+            return f"no inlet opening of chamber {ep.chamber}: the window cannot be placed"
+        anchor = int(ep.valve_t_ns[mine][0])
+    t0 = anchor - round(window.before_ms * 1e6)
+    t1 = t0 + round(window.length_ms * 1e6)
+    end = int(ep.labels["end_ns"])
+    if t0 < ep.start_ns or t1 > end:
+        return (
+            f"the window [{(t0 - ep.start_ns) * 1e-9:.3f}, {(t1 - ep.start_ns) * 1e-9:.3f}] s "
+            f"runs outside the episode [0, {(end - ep.start_ns) * 1e-9:.3f}] s"
+        )
+    i0 = int(np.searchsorted(ep.imu_t_ns, t0, "left"))
+    i1 = int(np.searchsorted(ep.imu_t_ns, t1, "left"))
+    return i0, i1
+
+
 def _build(
     recipe: Recipe,
     folders: list[Path],
@@ -144,7 +167,7 @@ def _build(
     imu_read = 0
     last_note = time.monotonic()
     sink = pa.OSFile(str(tmp_rows), "wb")
-    writer = pa.ipc.new_file(sink, parquet_io.BASE_SCHEMA)
+    writer = pa.ipc.new_file(sink, split_format.BASE_SCHEMA)
     try:
         for ep in read_folders(folders, report):
             imu_read += ep.n_imu
@@ -161,7 +184,7 @@ def _build(
                     )
                 )
                 continue
-            win = parquet_io.window_of(ep, recipe.window)
+            win = window_of(ep, recipe.window)
             if isinstance(win, str):
                 left_out.append(LeftOut(ep.episode_id, ep.source, win, ep.index))
                 continue
@@ -171,13 +194,13 @@ def _build(
             rates.setdefault(ep.imu_rate_hz, []).append(ep.source)
             used[ep.source] += 1
             if len(pending) >= BATCH_EPISODES:
-                writer.write_batch(parquet_io.episodes_batch(pending))
+                writer.write_batch(split_format.episodes_batch(pending))
                 pending = []
             if time.monotonic() - last_note > 2.0:
                 last_note = time.monotonic()
                 say(f"read {len(report.files)} files, {len(keys)} episodes selected")
         if pending:
-            writer.write_batch(parquet_io.episodes_batch(pending))
+            writer.write_batch(split_format.episodes_batch(pending))
             pending = []
     finally:
         writer.close()
@@ -194,8 +217,8 @@ def _build(
     out_dir = work / "splits"
     out_dir.mkdir()
     writers = {
-        s: parquet_io.SplitWriter(
-            out_dir / f"{s}.parquet", parquet_io.split_schema(ref, recipe_dict, s)
+        s: split_format.SplitWriter(
+            out_dir / f"{s}.parquet", split_format.split_schema(ref, recipe_dict, s)
         )
         for s in names
     }

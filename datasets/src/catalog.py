@@ -33,12 +33,15 @@ import subprocess
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import punctures
 from punctures import __version__
 from punctures.errors import DamagedData, InvalidInput
 from punctures.yamlio import dump_yaml, load_yaml
+
+if TYPE_CHECKING:
+    from punctures.datasets.split_format import SplitColumns
 
 FORMAT = "punctures-catalog/1"
 VERSION_RE = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)$")
@@ -375,6 +378,45 @@ def verify_entry(
                 f"({size} bytes, catalog says {split.bytes})"
             )
     return VerifyResult(entry.ref, not problems, problems)
+
+
+def parse_split_ref(ref: str, default_split: str = "test") -> tuple[str, str]:
+    """`dataset1@1.0.0:train` -> ("dataset1@1.0.0", "train"); the split defaults to test."""
+    dataset, sep, split = ref.partition(":")
+    return dataset, (split if sep else default_split)
+
+
+def verified_split_path(
+    ref: str, catalog_path: Path | None = None, default_split: str = "test"
+) -> tuple[Path, DatasetEntry, str]:
+    """(file, entry, split name) of one split of a catalogued version, refusing a file
+    that is missing or whose bytes changed since the build (sha256)."""
+    dataset, split = parse_split_ref(ref, default_split)
+    catalog = load_catalog(catalog_path or default_catalog_path())
+    entry = catalog.get(dataset)
+    chosen = next((s for s in entry.splits if s.name == split), None)
+    if chosen is None:
+        have = ", ".join(s.name for s in entry.splits)
+        raise InvalidInput(ref, f"{dataset} has no split {split!r}; it has {have}")
+    path = catalog.split_path(entry, chosen)
+    if not path.exists():
+        raise DamagedData(f"{path}: split file missing; run `punctures datasets verify {dataset}`")
+    if sha256_file(path) != chosen.sha256:
+        raise DamagedData(
+            f"{path}: changed since it was built (sha256 differs); run `punctures datasets verify {dataset}`"
+        )
+    return path, entry, split
+
+
+def open_split(
+    ref: str, catalog_path: Path | None = None, default_split: str = "test"
+) -> tuple[SplitColumns, DatasetEntry]:
+    """Read one split of a catalogued dataset version (`NAME@VERSION[:split]`), its sha256
+    checked first; the columns are named `NAME@VERSION:split`."""
+    from punctures.datasets.split_format import read_split  # pyarrow, only when reading
+
+    path, entry, split = verified_split_path(ref, catalog_path, default_split)
+    return read_split(path, name=f"{entry.ref}:{split}"), entry
 
 
 def default_catalog_path() -> Path:

@@ -20,7 +20,7 @@ import shutil
 from pathlib import Path
 
 from punctures.datasets.catalog import Catalog, DatasetEntry, sha256_file, verify_entry
-from punctures.datasets.parquet_io import UNITS
+from punctures.datasets.split_format import UNITS
 from punctures.errors import DamagedData
 from punctures.validate import check_output_dir
 from punctures.yamlio import dump_yaml

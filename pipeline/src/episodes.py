@@ -1,38 +1,22 @@
 """The pipeline's view of a dataset split: labels as arrays, signals as ragged arrays.
 
-`EpisodeSet` is what every pipeline stage takes. It is read from a Parquet split (the
-contract in `docs/dataset-format.md`) by `read_split`, or built from rig streams by
-`from_streams` (tests, and the online diagnosis, which never touches disk).
+`EpisodeSet` is what every pipeline stage takes. It is made from a Parquet split as the
+datasets' one reader returns it (`from_split`, on `split_format.read_split` or
+`catalog.open_split`), or from rig streams by `from_streams` (tests, and the online
+diagnosis, which never touches disk).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
+from punctures.datasets.split_format import SplitColumns
 from punctures.errors import InvalidInput
 from punctures.recorder.streams import INLET, EpisodeStream
-
-IMU_COLUMNS = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
-AXES = ("ax", "ay", "az", "gx", "gy", "gz")
-REQUIRED_COLUMNS = (
-    "episode_id",
-    "chamber",
-    "is_punctured",
-    "diameter_mm",
-    "contact",
-    "protocol",
-    "imu_rate_hz",
-    "t_s",
-    *IMU_COLUMNS,
-    "valve_t_s",
-    "valve_chamber",
-    "valve_kind",
-    "valve_open",
-)
+from punctures.recorder.units import IMU_AXES
 
 
 @dataclass(frozen=True)
@@ -130,46 +114,18 @@ def from_streams(streams: Sequence[EpisodeStream], name: str = "streams") -> Epi
     )
 
 
-def _ragged(column, dtype=np.float64) -> list[np.ndarray]:
-    """A pyarrow list column as a list of numpy arrays, without a Python loop per value."""
-    import pyarrow as pa
+def from_split(split: SplitColumns) -> EpisodeSet:
+    """The episodes of a split read by `split_format.read_split`, signals in float64.
 
-    arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
-    offsets = arr.offsets.to_numpy()
-    values = arr.flatten().to_numpy(zero_copy_only=False).astype(dtype, copy=False)
-    return np.split(values, offsets[1:-1] - offsets[0]) if len(arr) else []
-
-
-def read_split(path: str | Path, name: str | None = None) -> EpisodeSet:
-    """Read a Parquet split written by `punctures datasets build`."""
-    import pyarrow.parquet as pq
-
-    p = Path(path)
-    if not p.exists():
-        raise InvalidInput(str(p), "split file not found")
-    try:
-        table = pq.read_table(p)
-    except Exception as err:  # pyarrow raises several types for a broken file
-        raise InvalidInput(
-            str(p), f"not a readable Parquet file ({err.__class__.__name__})"
-        ) from None
-    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
-    if missing:
-        raise InvalidInput(
-            str(p),
-            f"split lacks the columns {', '.join(missing)}; rebuild it with `punctures datasets build`",
-        )
-    rates = np.unique(table.column("imu_rate_hz").to_numpy())
-    if len(rates) != 1:
-        raise InvalidInput(str(p), f"mixed IMU rates {rates.tolist()} Hz in one split")
-    imu_axes = [_ragged(table.column(c)) for c in IMU_COLUMNS]
-    chamber = table.column("chamber").to_numpy().astype(int)
-    v_t = _ragged(table.column("valve_t_s"))
-    v_ch = _ragged(table.column("valve_chamber"), np.int64)
-    v_kind = [np.asarray(x, dtype=object) for x in table.column("valve_kind").to_pylist()]
-    v_open = _ragged(table.column("valve_open"), bool)
+    Only the chamber under test's valve events are kept (`ValveTimes`); pressure only
+    when every episode of the split has it."""
+    chamber = split.chamber.astype(int)
+    v_t = split.valve_t_s.rows(np.float64)
+    v_ch = split.valve_chamber.rows(np.int64)
+    v_kind = split.valve_kind.rows()
+    v_open = split.valve_open.rows(bool)
     valves = []
-    for i in range(table.num_rows):
+    for i in range(len(split)):
         mine = v_ch[i] == chamber[i]
         t, inlet, opened = v_t[i][mine], v_kind[i][mine] == "inlet", v_open[i][mine]
         valves.append(
@@ -178,35 +134,25 @@ def read_split(path: str | Path, name: str | None = None) -> EpisodeSet:
             )
         )
     pressure_t = pressure = None
-    if (
-        "pressure_kpa" in table.column_names
-        and table.column("pressure_kpa").null_count == 0
-        and table.num_rows
-    ):
-        pressure_t = _ragged(table.column("pressure_t_s"))
-        col = table.column("pressure_kpa").combine_chunks()
-        inner = col.flatten()
-        flat = inner.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
-        per_row = np.diff(col.offsets.to_numpy())
-        width = len(flat) // max(len(inner), 1)
-        pressure = np.split(flat.reshape(-1, width), np.cumsum(per_row)[:-1])
+    if split.pressure_kpa is not None and split.pressure_kpa.null_count == 0 and len(split):
+        assert split.pressure_t_s is not None, f"{split.path}: pressure_kpa without pressure_t_s"
+        pressure_t = split.pressure_t_s.rows(np.float64)
+        pressure = split.pressure_kpa.rows(np.float64)
+    imu_axes = [split.imu(axis).rows(np.float64) for axis in IMU_AXES]
+    extra = {"rig_kind": split.rig_kind, "rig_id": split.rig_id}
     return EpisodeSet(
-        episode_id=np.array(table.column("episode_id").to_pylist(), dtype=object),
+        episode_id=split.episode_id,
         chamber=chamber,
-        is_punctured=table.column("is_punctured").to_numpy().astype(bool),
-        diameter_mm=table.column("diameter_mm").to_numpy().astype(float),
-        contact=table.column("contact").to_numpy().astype(bool),
-        protocol=np.array(table.column("protocol").to_pylist(), dtype=object),
-        imu_rate_hz=float(rates[0]),
-        t_s=_ragged(table.column("t_s")),
+        is_punctured=split.is_punctured.astype(bool),
+        diameter_mm=split.diameter_mm.astype(float),
+        contact=split.contact.astype(bool),
+        protocol=split.protocol,
+        imu_rate_hz=split.imu_rate,
+        t_s=split.t_s.rows(np.float64),
         imu=[np.column_stack(axes) for axes in zip(*imu_axes, strict=True)],
         valves=valves,
         pressure_t_s=pressure_t,
         pressure_kpa=pressure,
-        name=name or p.stem,
-        extra={
-            c: np.array(table.column(c).to_pylist(), dtype=object)
-            for c in ("rig_kind", "rig_id")
-            if c in table.column_names
-        },
+        name=split.name,
+        extra={k: v for k, v in extra.items() if v is not None},
     )

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from punctures.errors import InvalidInput
-from punctures.pipeline.episodes import AXES
+from punctures.recorder.units import IMU_AXIS_NAMES as AXES
 
 FEATURES = (
     "mean",

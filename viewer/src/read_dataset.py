@@ -1,9 +1,9 @@
 """Episodes out of a catalogued dataset split (`NAME@VERSION:split`) or a split file.
 
-The split is opened with the pipeline's `open_split`, so the catalog decides where it
-lives and its sha256 is checked before anything is shown. The pipeline's `EpisodeSet`
-keeps only the chamber under test's valves, so the valve, label and force columns are
-read again from the same verified file: the viewer shows every valve as executed.
+Both go through the datasets' one split reader (`split_format.read_split`); a catalogued
+split is opened with `catalog.open_split`, so the catalog decides where it lives and its
+sha256 is checked before anything is shown. Every valve event is shown as executed (not
+only the chamber under test's), with the label and force columns.
 """
 
 from __future__ import annotations
@@ -12,29 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from punctures.datasets.catalog import default_catalog_path, load_catalog
+from punctures.datasets.catalog import open_split
+from punctures.datasets.split_format import ListColumn, SplitColumns, read_split
 from punctures.errors import InvalidInput
-from punctures.pipeline.data import open_split, parse_split_ref
-from punctures.pipeline.episodes import EpisodeSet, read_split
+from punctures.recorder.units import IMU_AXES
 from punctures.viewer.model import Episode
 
-EXTRA_COLUMNS = (
-    "episode_id",
-    "campaign",
-    "label",
-    "failed_chambers",
-    "rig_id",
-    "rig_kind",
-    "repetition",
-    "source",
-    "start_ns",
-    "valve_t_s",
-    "valve_chamber",
-    "valve_kind",
-    "valve_open",
-    "force_t_s",
-    "force_n",
-)
+# Label columns shown as text, in this order, when the split has them.
+LABEL_COLUMNS = ("campaign", "failed_chambers", "rig_id", "rig_kind", "repetition", "source")
 
 
 def _ns(t_s: np.ndarray, start_ns: int) -> np.ndarray:
@@ -44,57 +29,63 @@ def _ns(t_s: np.ndarray, start_ns: int) -> np.ndarray:
 
 def read_dataset_ref(ref: str, catalog_path: Path | None) -> tuple[list[Episode], str]:
     """Resolve `NAME@VERSION[:split]` through the catalog; (episodes, shown name)."""
-    dataset, split = parse_split_ref(ref)
-    catalog_path = catalog_path or default_catalog_path()
-    episodes, _entry = open_split(ref, catalog_path)
-    catalog = load_catalog(catalog_path)
-    entry = catalog.get(dataset)
-    chosen = next(s for s in entry.splits if s.name == split)
-    return to_episodes(episodes, catalog.split_path(entry, chosen)), f"{dataset}:{split}"
+    split, _entry = open_split(ref, catalog_path)
+    return to_episodes(split), split.name
 
 
 def read_split_file(path: Path) -> tuple[list[Episode], str]:
     """A Parquet split given by its path (no catalog, so no checksum to compare)."""
-    return to_episodes(read_split(path), path), path.name
+    return to_episodes(read_split(path)), path.name
 
 
-def to_episodes(es: EpisodeSet, path: Path) -> list[Episode]:
-    import pyarrow.parquet as pq
+def _label(split: SplitColumns, column: str, i: int) -> object:
+    """Row i of a label column as a plain Python value (a list for a list column)."""
+    values = getattr(split, column)
+    if isinstance(values, ListColumn):
+        return values.row(i).tolist()
+    value = values[i]
+    return value.item() if isinstance(value, np.generic) else value
 
-    names = pq.read_schema(path).names
-    table = pq.read_table(path, columns=[c for c in EXTRA_COLUMNS if c in names]).to_pydict()
+
+def to_episodes(split: SplitColumns) -> list[Episode]:
+    """The viewer's episodes of a split, signals in float64, times on the rig clock."""
+    imu = [split.imu(axis).rows(np.float64) for axis in IMU_AXES]
+    valve_t, valve_chamber = split.valve_t_s.rows(np.float64), split.valve_chamber.rows(int)
+    valve_kind, valve_open = split.valve_kind.rows(), split.valve_open.rows(bool)
+    # pressure is shown only when every episode of the split has it, as the pipeline reads it
+    has_pressure = (
+        split.pressure_kpa is not None and split.pressure_kpa.null_count == 0 and len(split) > 0
+    )
+    labels_here = [c for c in LABEL_COLUMNS if getattr(split, c) is not None]
     out: list[Episode] = []
-    for i in range(len(es)):
-        start = int(table["start_ns"][i]) if "start_ns" in table else 0
-        labels = {
-            c: table[c][i]
-            for c in ("campaign", "failed_chambers", "rig_id", "rig_kind", "repetition", "source")
-            if c in table
-        }
+    for i in range(len(split)):
+        start = 0 if split.start_ns is None else int(split.start_ns[i])
+        labels = {c: _label(split, c, i) for c in labels_here}
         ep = Episode(
-            key=str(es.episode_id[i]),
-            chamber=int(es.chamber[i]),
-            label="punctured" if es.is_punctured[i] else "working",
-            diameter_mm=round(float(es.diameter_mm[i]), 4),
-            contact=bool(es.contact[i]),
-            protocol=str(es.protocol[i]),
+            key=str(split.episode_id[i]),
+            chamber=int(split.chamber[i]),
+            label="punctured" if split.is_punctured[i] else "working",
+            diameter_mm=round(float(split.diameter_mm[i]), 4),
+            contact=bool(split.contact[i]),
+            protocol=str(split.protocol[i]),
             start_ns=start,
-            imu_t_ns=_ns(es.t_s[i], start),
-            accel=np.asarray(es.imu[i][:, :3], dtype=np.float64),
-            gyro=np.asarray(es.imu[i][:, 3:], dtype=np.float64),
-            valve_t_ns=_ns(table["valve_t_s"][i], start),
-            valve_chamber=np.asarray(table["valve_chamber"][i], dtype=int),
-            valve_kind=np.asarray(table["valve_kind"][i], dtype=object),
-            valve_open=np.asarray(table["valve_open"][i], dtype=bool),
-            labels={"episode_id": str(es.episode_id[i]), **labels, "dataset": es.name},
+            imu_t_ns=_ns(split.t_s.row(i), start),
+            accel=np.column_stack([a[i] for a in imu[:3]]),
+            gyro=np.column_stack([a[i] for a in imu[3:]]),
+            valve_t_ns=_ns(valve_t[i], start),
+            valve_chamber=valve_chamber[i],
+            valve_kind=valve_kind[i],
+            valve_open=valve_open[i],
+            labels={"episode_id": str(split.episode_id[i]), **labels, "dataset": split.name},
         )
-        if es.pressure_t_s is not None and es.pressure_kpa is not None:
-            ep.pressure_t_ns = _ns(es.pressure_t_s[i], start)
-            ep.pressure_kpa = np.asarray(es.pressure_kpa[i], dtype=np.float64)
-        force_t = table.get("force_t_s", [None] * len(es))[i]
-        if force_t is not None and len(force_t):
-            ep.force_t_ns = _ns(force_t, start)
-            ep.force_n = np.asarray(table["force_n"][i], dtype=np.float64)
+        if has_pressure and split.pressure_t_s is not None and split.pressure_kpa is not None:
+            ep.pressure_t_ns = _ns(split.pressure_t_s.row(i), start)
+            ep.pressure_kpa = split.pressure_kpa.row(i).astype(np.float64)
+        force_t = split.force_t_s
+        if force_t is not None and not force_t.is_null(i) and len(force_t.row(i)):
+            assert split.force_n is not None, f"{split.path}: force_t_s without force_n"
+            ep.force_t_ns = _ns(force_t.row(i), start)
+            ep.force_n = split.force_n.row(i).astype(np.float64)
         out.append(ep)
     return out
 
@@ -104,4 +95,4 @@ def check_ref_shape(ref: str) -> None:
     name, _, rest = ref.partition("@")
     version = rest.partition(":")[0]
     if not name or not version:
-        raise InvalidInput(ref, "not NAME@VERSION[:split], for example dataset1@1.0.0:test")
+        raise InvalidInput(ref, "not NAME@VERSION[:split], for example dataset1@1.0.0")

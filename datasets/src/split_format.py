@@ -1,16 +1,21 @@
-"""The Parquet split files: their schema, episodes to rows, and byte-stable writing.
+"""The Parquet split format, whole: its schema, writing episodes as rows, reading them back.
 
-The columns are the contract of docs/dataset-format.md. Determinism (same inputs, same
-bytes) comes from: rows in a fixed order (reading order, see `reader.read_folders`),
-row groups of exactly `ROWS_PER_GROUP` rows whatever the batches were, fixed writer
-options (`WRITER_OPTIONS`, pinned pyarrow), and nothing time- or host-dependent in the
-file: the creation time and the code version live in catalog.yaml only.
+The columns are the contract of docs/dataset-format.md; every writer and reader of a
+split goes through this module: the datasets build writes with `episodes_batch` and
+`SplitWriter`, the pipeline (`EpisodeSet`) and the viewer read with `read_split`.
+
+Determinism (same inputs, same bytes) comes from: rows in a fixed order (reading order,
+see `reader.read_folders`), row groups of exactly `ROWS_PER_GROUP` rows whatever the
+batches were, fixed writer options (`WRITER_OPTIONS`, pinned pyarrow), and nothing time-
+or host-dependent in the file: the creation time and the code version live in
+catalog.yaml only.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +24,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from punctures.datasets.reader import VALVE_KINDS, Episode
-from punctures.datasets.recipes import Window
+from punctures.errors import InvalidInput
+from punctures.recorder.units import IMU_AXES
 
 FORMAT_VERSION = "1"
 ROWS_PER_GROUP = 64
@@ -60,12 +66,7 @@ SCHEMA_FIELDS: list[tuple[str, pa.DataType]] = [
     ("flagged", pa.bool_()),
     ("rig_quality", pa.string()),
     ("t_s", _l(pa.float64())),
-    ("accel_x", _l(pa.float32())),
-    ("accel_y", _l(pa.float32())),
-    ("accel_z", _l(pa.float32())),
-    ("gyro_x", _l(pa.float32())),
-    ("gyro_y", _l(pa.float32())),
-    ("gyro_z", _l(pa.float32())),
+    *((axis, _l(pa.float32())) for axis in IMU_AXES),
     ("valve_t_s", _l(pa.float64())),
     ("valve_chamber", _l(pa.int8())),
     ("valve_kind", _l(pa.string())),
@@ -96,42 +97,42 @@ UNITS = {
     "force_n": "N",
 }
 BASE_SCHEMA = pa.schema([pa.field(n, t) for n, t in SCHEMA_FIELDS])
-IMU_AXES = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
+# Schema metadata keys (JSON strings, docs/dataset-format.md "Schema metadata").
+META_UNITS = "punctures.units"
+META_FORMAT_VERSION = "punctures.format_version"
+META_DATASET = "punctures.dataset"
+META_RECIPE = "punctures.recipe"
+META_SPLIT = "punctures.split"
+# What a reader cannot do without; the other columns were added over time (docs) and are
+# None in `SplitColumns` when a file lacks them.
+REQUIRED_COLUMNS = (
+    "episode_id",
+    "chamber",
+    "is_punctured",
+    "diameter_mm",
+    "contact",
+    "protocol",
+    "imu_rate_hz",
+    "t_s",
+    *IMU_AXES,
+    "valve_t_s",
+    "valve_chamber",
+    "valve_kind",
+    "valve_open",
+)
 
 
 def split_schema(dataset: str, recipe: dict[str, Any], split: str) -> pa.Schema:
     """The schema of one split file, with the metadata the contract lists."""
     return BASE_SCHEMA.with_metadata(
         {
-            "punctures.units": json.dumps(UNITS, sort_keys=True),
-            "punctures.format_version": FORMAT_VERSION,
-            "punctures.dataset": dataset,
-            "punctures.recipe": json.dumps(recipe, sort_keys=True),
-            "punctures.split": split,
+            META_UNITS: json.dumps(UNITS, sort_keys=True),
+            META_FORMAT_VERSION: FORMAT_VERSION,
+            META_DATASET: dataset,
+            META_RECIPE: json.dumps(recipe, sort_keys=True),
+            META_SPLIT: split,
         }
     )
-
-
-def window_of(ep: Episode, window: Window) -> tuple[int, int] | str:
-    """(first, last + 1) IMU sample indices of the recipe's window, or why it has none."""
-    if window.anchor == "episode_start":
-        anchor = ep.start_ns
-    else:
-        mine = (ep.valve_chamber == ep.chamber) & (ep.valve_kind == 0) & ep.valve_open
-        if not mine.any():
-            return f"no inlet opening of chamber {ep.chamber}: the window cannot be placed"
-        anchor = int(ep.valve_t_ns[mine][0])
-    t0 = anchor - round(window.before_ms * 1e6)
-    t1 = t0 + round(window.length_ms * 1e6)
-    end = int(ep.labels["end_ns"])
-    if t0 < ep.start_ns or t1 > end:
-        return (
-            f"the window [{(t0 - ep.start_ns) * 1e-9:.3f}, {(t1 - ep.start_ns) * 1e-9:.3f}] s "
-            f"runs outside the episode [0, {(end - ep.start_ns) * 1e-9:.3f}] s"
-        )
-    i0 = int(np.searchsorted(ep.imu_t_ns, t0, "left"))
-    i1 = int(np.searchsorted(ep.imu_t_ns, t1, "left"))
-    return i0, i1
 
 
 _NP_TYPES = {
@@ -151,7 +152,9 @@ def _lists(parts: Sequence[np.ndarray | None], dtype: pa.DataType) -> pa.Array:
     lengths = [0 if p is None else len(p) for p in parts]
     np_type = _NP_TYPES[dtype]
     flat = [p for p in parts if p is not None and len(p)]
-    values = np.concatenate(flat).astype(np_type, copy=False) if flat else np.zeros(0, np_type)
+    values: np.ndarray = (
+        np.concatenate(flat).astype(np_type, copy=False) if flat else np.zeros(0, np_type)
+    )
     mask = None
     if any(p is None for p in parts):
         mask = pa.array([p is None for p in parts])
@@ -266,3 +269,162 @@ class SplitWriter:
         if self._pending_rows:
             self._flush(final=True)
         self._writer.close()
+
+
+# ---------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True)
+class ListColumn:
+    """A list column read back: every row's values end to end, and where each row starts.
+
+    Row i is `values[offsets[i]:offsets[i + 1]]` (for `pressure_kpa`, `values` is (m, 7):
+    one row per sample). `valid` is False for a null row (a signal that was not recorded)
+    and None when no row is null; a null row reads as an empty one."""
+
+    values: np.ndarray
+    offsets: np.ndarray  # (N + 1,) int64, from 0
+    valid: np.ndarray | None = None  # (N,) bool
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    @property
+    def null_count(self) -> int:
+        return 0 if self.valid is None else int(np.sum(~self.valid))
+
+    def is_null(self, i: int) -> bool:
+        return self.valid is not None and not bool(self.valid[i])
+
+    def row(self, i: int) -> np.ndarray:
+        return self.values[self.offsets[i] : self.offsets[i + 1]]
+
+    def rows(self, dtype: Any = None) -> list[np.ndarray]:
+        """Every row, as views into one array of `dtype` (the stored type when None)."""
+        if not len(self):
+            return []
+        values = self.values if dtype is None else self.values.astype(dtype, copy=False)
+        return np.split(values, self.offsets[1:-1])
+
+
+@dataclass(frozen=True)
+class SplitColumns:
+    """One split file read back, column by column, in the types the schema gives.
+
+    Scalar columns are (N,) arrays (strings as object arrays), list columns are
+    `ListColumn`s; a field has the name of its column. The columns of `REQUIRED_COLUMNS`
+    are always there; the others are None when the file lacks them."""
+
+    path: Path
+    name: (
+        str  # how the split is shown: `NAME@VERSION:split` through the catalog, else the file stem
+    )
+    metadata: dict[str, str]  # the schema metadata (META_* keys)
+    episode_id: np.ndarray
+    chamber: np.ndarray
+    is_punctured: np.ndarray
+    diameter_mm: np.ndarray
+    contact: np.ndarray
+    protocol: np.ndarray
+    imu_rate_hz: np.ndarray
+    t_s: ListColumn
+    accel_x: ListColumn
+    accel_y: ListColumn
+    accel_z: ListColumn
+    gyro_x: ListColumn
+    gyro_y: ListColumn
+    gyro_z: ListColumn
+    valve_t_s: ListColumn
+    valve_chamber: ListColumn
+    valve_kind: ListColumn
+    valve_open: ListColumn
+    campaign: np.ndarray | None = None
+    label: np.ndarray | None = None
+    failed_chambers: ListColumn | None = None
+    failed_diameters_mm: ListColumn | None = None
+    rig_id: np.ndarray | None = None
+    rig_kind: np.ndarray | None = None
+    repetition: np.ndarray | None = None
+    source: np.ndarray | None = None
+    start_ns: np.ndarray | None = None
+    n_samples: np.ndarray | None = None
+    window_start_s: np.ndarray | None = None
+    dropped_samples: np.ndarray | None = None
+    duplicated_samples: np.ndarray | None = None
+    max_gap_ms: np.ndarray | None = None
+    flagged: np.ndarray | None = None
+    rig_quality: np.ndarray | None = None
+    pressure_t_s: ListColumn | None = None
+    pressure_kpa: ListColumn | None = None
+    force_t_s: ListColumn | None = None
+    force_n: ListColumn | None = None
+
+    def __len__(self) -> int:
+        return len(self.episode_id)
+
+    def imu(self, axis: str) -> ListColumn:
+        """One of the six IMU columns (`IMU_AXES`)."""
+        if axis not in IMU_AXES:
+            raise KeyError(axis)
+        column: ListColumn = getattr(self, axis)
+        return column
+
+    @property
+    def imu_rate(self) -> float:
+        """The split's IMU rate: `read_split` refuses a file with more than one."""
+        return float(self.imu_rate_hz[0])
+
+
+def _list_column(column: Any) -> ListColumn:
+    arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    lengths = arr.value_lengths().fill_null(0).to_numpy(zero_copy_only=False)
+    offsets = np.concatenate(([0], np.cumsum(lengths, dtype=np.int64)))
+    flat = arr.flatten()
+    valid = None
+    if arr.null_count:
+        valid = ~arr.is_null().to_numpy(zero_copy_only=False)
+    if pa.types.is_list(flat.type):  # list<list<float32>>: one (k,) inner list per sample
+        inner = flat.flatten().to_numpy(zero_copy_only=False)
+        width = len(inner) // len(flat) if len(flat) else 0
+        return ListColumn(inner.reshape(len(flat), width), offsets, valid)
+    if pa.types.is_string(flat.type):
+        return ListColumn(np.array(flat.to_pylist(), dtype=object), offsets, valid)
+    return ListColumn(flat.to_numpy(zero_copy_only=False), offsets, valid)
+
+
+def _scalar_column(column: Any) -> np.ndarray:
+    if pa.types.is_string(column.type):
+        return np.array(column.to_pylist(), dtype=object)
+    return np.asarray(column.to_numpy())
+
+
+def read_split(path: str | Path, name: str | None = None) -> SplitColumns:
+    """Read a Parquet split written by `punctures datasets build` (no checksum: to open a
+    catalogued split with its sha256 checked, use `catalog.open_split`)."""
+    p = Path(path)
+    if not p.exists():
+        raise InvalidInput(str(p), "split file not found")
+    try:
+        table = pq.read_table(p)
+    except Exception as err:  # pyarrow raises several types for a broken file
+        raise InvalidInput(
+            str(p), f"not a readable Parquet file ({err.__class__.__name__})"
+        ) from None
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+    if missing:
+        raise InvalidInput(
+            str(p),
+            f"split lacks the columns {', '.join(missing)}; rebuild it with `punctures datasets build`",
+        )
+    rates = np.unique(table.column("imu_rate_hz").to_numpy())
+    if len(rates) != 1:
+        raise InvalidInput(str(p), f"mixed IMU rates {rates.tolist()} Hz in one split")
+    columns: dict[str, Any] = {}
+    for column, _ in SCHEMA_FIELDS:  # a file's columns beyond the schema are not read
+        if column not in table.column_names:
+            continue
+        data = table.column(column)
+        is_list = pa.types.is_list(data.type)
+        columns[column] = _list_column(data) if is_list else _scalar_column(data)
+    meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    return SplitColumns(path=p, name=name or p.stem, metadata=meta, **columns)
