@@ -122,6 +122,47 @@ def build_dataset(
         shutil.rmtree(work, ignore_errors=True)
 
 
+@dataclass
+class _Selected:
+    """What pass 1 keeps in memory: per selected episode its stratum and label."""
+
+    rows_file: Path  # the selected episodes' rows, in reading order (Arrow IPC)
+    keys: list[tuple[Any, ...]] = field(default_factory=list)
+    labels: list[str] = field(default_factory=list)
+    rates: dict[float, list[str]] = field(default_factory=dict)  # IMU rate -> sources
+    used: Counter[str] = field(default_factory=Counter)  # source -> episodes kept
+    left_out: list[LeftOut] = field(default_factory=list)  # by the recipe, not the reader
+    imu_read: int = 0
+
+
+def _build(
+    recipe: Recipe,
+    folders: list[Path],
+    name: str,
+    version: str,
+    catalog: Catalog,
+    work: Path,
+    progress: Callable[[str], None] | None,
+) -> BuildResult:
+    """The two passes of the module docstring, step by step, inside the folder `work`."""
+    report = ReadReport()
+    say = progress or (lambda _text: None)
+    ref = f"{name}@{version}"
+    selected = _select_rows(recipe, folders, report, work / "rows.arrow", say)
+    _check_inputs(report, folders, selected.rates, recipe)
+    left_out = report.left_out + selected.left_out
+    _check_requirements(recipe, ref, selected.labels, left_out, report)
+    say(f"selected {len(selected.keys)} episodes from {len(report.files)} files; writing splits")
+    assignment = assign(selected.keys, recipe.splits.ratios, recipe.splits.seed)
+    out_dir = work / "splits"
+    rows = _write_splits(recipe, ref, selected.rows_file, assignment, out_dir)
+    splits = _split_entries(name, version, out_dir, rows, selected.labels, assignment)
+    everything_left = left_out + report.missing
+    entry = _dataset_entry(recipe, name, version, report, selected.used, splits, everything_left)
+    status = _register(catalog, entry, out_dir)
+    return BuildResult(entry, status, report, everything_left, imu_samples_read=selected.imu_read)
+
+
 def window_of(ep: Episode, window: Window) -> tuple[int, int] | str:
     """(first, last + 1) IMU sample indices of the recipe's window, or why it has none."""
     if window.anchor == "episode_start":
@@ -144,38 +185,28 @@ def window_of(ep: Episode, window: Window) -> tuple[int, int] | str:
     return i0, i1
 
 
-def _build(
+def _select_rows(
     recipe: Recipe,
     folders: list[Path],
-    name: str,
-    version: str,
-    catalog: Catalog,
-    work: Path,
-    progress: Callable[[str], None] | None,
-) -> BuildResult:
-    report = ReadReport()
-    say = progress or (lambda _text: None)
-    ref = f"{name}@{version}"
-    # pass 1: select, window, rows into a temporary Arrow file
-    tmp_rows = work / "rows.arrow"
-    keys: list[tuple[Any, ...]] = []
-    labels: list[str] = []
-    rates: dict[float, list[str]] = {}
-    used: Counter[str] = Counter()
-    left_out: list[LeftOut] = []
+    report: ReadReport,
+    rows_file: Path,
+    say: Callable[[str], None],
+) -> _Selected:
+    """Pass 1: read the episodes, keep those the recipe selects and whose window fits,
+    and append their rows to `rows_file` in batches of `BATCH_EPISODES`."""
+    selected = _Selected(rows_file)
     pending: list[tuple[Episode, tuple[int, int]]] = []
-    imu_read = 0
     last_note = time.monotonic()
-    sink = pa.OSFile(str(tmp_rows), "wb")
+    sink = pa.OSFile(str(rows_file), "wb")
     writer = pa.ipc.new_file(sink, split_format.BASE_SCHEMA)
     try:
         for ep in read_folders(folders, report):
-            imu_read += ep.n_imu
+            selected.imu_read += ep.n_imu
             if not recipe.select.matches(ep.labels, ep.imu_rate_hz):
                 continue
             limit = recipe.require.max_dropped_samples
             if limit is not None and ep.dropped_samples > limit:
-                left_out.append(
+                selected.left_out.append(
                     LeftOut(
                         ep.episode_id,
                         ep.source,
@@ -186,35 +217,34 @@ def _build(
                 continue
             win = window_of(ep, recipe.window)
             if isinstance(win, str):
-                left_out.append(LeftOut(ep.episode_id, ep.source, win, ep.index))
+                selected.left_out.append(LeftOut(ep.episode_id, ep.source, win, ep.index))
                 continue
             pending.append((ep, win))
-            keys.append(_stratum(ep, recipe.splits.stratify))
-            labels.append(ep.label)
-            rates.setdefault(ep.imu_rate_hz, []).append(ep.source)
-            used[ep.source] += 1
+            selected.keys.append(_stratum(ep, recipe.splits.stratify))
+            selected.labels.append(ep.label)
+            selected.rates.setdefault(ep.imu_rate_hz, []).append(ep.source)
+            selected.used[ep.source] += 1
             if len(pending) >= BATCH_EPISODES:
                 writer.write_batch(split_format.episodes_batch(pending))
                 pending = []
             if time.monotonic() - last_note > 2.0:
                 last_note = time.monotonic()
-                say(f"read {len(report.files)} files, {len(keys)} episodes selected")
+                say(f"read {len(report.files)} files, {len(selected.keys)} episodes selected")
         if pending:
             writer.write_batch(split_format.episodes_batch(pending))
-            pending = []
     finally:
         writer.close()
         sink.close()
-    _check_inputs(report, folders, rates, recipe)
-    left_out = report.left_out + left_out
-    _check_requirements(recipe, ref, labels, left_out, report)
-    say(f"selected {len(keys)} episodes from {len(report.files)} files; writing splits")
+    return selected
 
-    # pass 2: splits
+
+def _write_splits(
+    recipe: Recipe, ref: str, rows_file: Path, assignment: list[str], out_dir: Path
+) -> dict[str, int]:
+    """Pass 2: each split's rows from `rows_file`, in reading order, into
+    `out_dir/<split>.parquet`; the rows written per split. `rows_file` is removed."""
     names = list(recipe.splits.ratios)
-    assignment = assign(keys, recipe.splits.ratios, recipe.splits.seed)
     recipe_dict = recipe.to_dict()
-    out_dir = work / "splits"
     out_dir.mkdir()
     writers = {
         s: split_format.SplitWriter(
@@ -223,7 +253,7 @@ def _build(
         for s in names
     }
     try:
-        with pa.OSFile(str(tmp_rows), "rb") as src:
+        with pa.OSFile(str(rows_file), "rb") as src:
             rows = pa.ipc.open_file(src)
             start = 0
             for b in range(rows.num_record_batches):
@@ -237,34 +267,57 @@ def _build(
     finally:
         for w in writers.values():
             w.close()
-    (tmp_rows).unlink()
+    rows_file.unlink()
+    return {s: w.rows for s, w in writers.items()}
 
+
+def _split_entries(
+    name: str,
+    version: str,
+    out_dir: Path,
+    rows: dict[str, int],
+    labels: list[str],
+    assignment: list[str],
+) -> list[SplitEntry]:
+    """The catalog's record of each written split: rows, bytes, sha256, classes."""
     splits = []
-    for s in names:
+    for s, n_rows in rows.items():
         path = out_dir / f"{s}.parquet"
         classes = Counter(lab for lab, a in zip(labels, assignment, strict=True) if a == s)
         splits.append(
             SplitEntry(
                 name=s,
                 path=f"{name}/{version}/{s}.parquet",
-                rows=writers[s].rows,
+                rows=n_rows,
                 bytes=path.stat().st_size,
                 sha256=sha256_file(path),
                 classes={k: classes.get(k, 0) for k in ("working", "punctured")},
             )
         )
+    return splits
+
+
+def _dataset_entry(
+    recipe: Recipe,
+    name: str,
+    version: str,
+    report: ReadReport,
+    used: Counter[str],
+    splits: list[SplitEntry],
+    everything_left: list[LeftOut],
+) -> DatasetEntry:
+    """The catalog entry of the new version (left-out episodes listed up to a limit)."""
     sources = tuple(
         SourceFile(f.file, f.sha256, f.bytes, f.campaign, f.campaign_id, used.get(f.file, 0))
         for f in report.files
     )
-    everything_left = left_out + report.missing
     entry = DatasetEntry(
         name=name,
         version=version,
         created_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         code_version=code_version(),
         recipe_sha256=recipe.sha256(),
-        recipe=recipe_dict,
+        recipe=recipe.to_dict(),
         sources=sources,
         splits=tuple(splits),
         left_out={
@@ -274,9 +327,7 @@ def _build(
     )
     for lo in entry.left_out["episodes"]:
         lo.pop("index", None)
-    status = _register(catalog, entry, out_dir)
-    imu = imu_read
-    return BuildResult(entry, status, report, everything_left, imu_samples_read=imu)
+    return entry
 
 
 def _check_inputs(
