@@ -10,32 +10,41 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from punctures import __version__
 from punctures.apps import figures
+from punctures.apps.score_table import FILE_NAME as EPISODE_SCORES
+from punctures.apps.score_table import write_score_table
+from punctures.datasets.recipes import BUILTIN_RECIPES
+from punctures.pipeline.detectors import ResponseRatioDetector
 from punctures.pipeline.evaluation import DetectionResult, SeverityResult
 from punctures.pipeline.model_store import ModelSet
+from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, RULES
+from punctures.pipeline.training import PAPER_DETECTORS, SELECTIONS
 
 SIMULATED_NOTE = (
     "**Numbers measured on the simulated rig are results of the simulator, not of a real "
     "actuator.** The paper's numbers were measured on its physical actuator."
 )
 NOT_EVALUATED = "not evaluated"
-EPISODE_SCORES = "episode_scores.parquet"
-# The columns of EPISODE_SCORES, one row per (episode, detector, rule); the viewer reads them.
-EPISODE_SCORE_COLUMNS = (
-    "dataset",
-    "episode_id",
-    "chamber",
-    "detector",
-    "rule",
-    "score",
-    "threshold",
-    "predicted_punctured",
-    "is_punctured",
-)
+
+# What the report looks results up by, under the names the pipeline and the recipes give.
+PAPER, DEPLOYABLE = RULES  # the two threshold rules
+# Dataset 3 is also scored by the paper's rule at the Datasets 1-2 thresh (evaluation's name)
+PAPER_AT_DEFAULT_THRESH = f"{PAPER}-{DEFAULT_PAPER_THRESH:g}"
+DATASET1, DATASET2, DATASET3, _SEVERITY = BUILTIN_RECIPES
+DETECTION_DATASETS = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
+OCSVM, IFOREST, AUTOENCODER = PAPER_DETECTORS
+RESPONSE_RATIO = ResponseRatioDetector.name
+TTEST, WORKING_ONLY = SELECTIONS
+
+
+def detector_key(detector: str, selection: str) -> str:
+    """A paper detector's key on the features of one selection, as training names it."""
+    return f"{detector}/{selection}"
 
 
 @dataclass
@@ -73,19 +82,20 @@ def _acc(r: DetectionResult | None) -> str:
     return NOT_EVALUATED if r is None else f"accuracy {_pct(r.accuracy)}"
 
 
-def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, str, str, str]]:
+def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str, str, str]]:
     """Rows of (result, paper, this run: paper rule, this run: deployable rule)."""
-    ae, svm, forest = f"autoencoder/{selection}", f"ocsvm/{selection}", f"iforest/{selection}"
+    ae = detector_key(AUTOENCODER, selection)
+    svm, forest = detector_key(OCSVM, selection), detector_key(IFOREST, selection)
     f = ev.find
     rows = [
         (
             "autoencoder, Dataset 1, thresh 0.4",
             "accuracy 96.85 %, precision 0.97, recall 0.96",
-            _acc_p_r(f(ae, "dataset1", "paper")),
-            _acc_p_r(f(ae, "dataset1", "deployable")),
+            _acc_p_r(f(ae, DATASET1, PAPER)),
+            _acc_p_r(f(ae, DATASET1, DEPLOYABLE)),
         ),
     ]
-    d1 = f(ae, "dataset1", "deployable")
+    d1 = f(ae, DATASET1, DEPLOYABLE)
     errors = (
         NOT_EVALUATED
         if d1 is None
@@ -105,11 +115,11 @@ def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, st
         (
             "autoencoder, Dataset 2, thresh 0.4",
             "accuracy 99 %",
-            _acc(f(ae, "dataset2", "paper")),
-            _acc(f(ae, "dataset2", "deployable")),
+            _acc(f(ae, DATASET2, PAPER)),
+            _acc(f(ae, DATASET2, DEPLOYABLE)),
         )
     )
-    d3_04, d3_16 = f(ae, "dataset3", "paper-0.4"), f(ae, "dataset3", "paper")
+    d3_04, d3_16 = f(ae, DATASET3, PAPER_AT_DEFAULT_THRESH), f(ae, DATASET3, PAPER)
     d3 = (
         NOT_EVALUATED
         if d3_16 is None
@@ -120,7 +130,7 @@ def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, st
             "autoencoder, Dataset 3",
             "below 80 % at thresh 0.4; 91 % at thresh 1.6",
             d3,
-            _acc(f(ae, "dataset3", "deployable")),
+            _acc(f(ae, DATASET3, DEPLOYABLE)),
         )
     )
     for key, label, paper in (
@@ -135,21 +145,17 @@ def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, st
             "accuracy 89.59 %, precision 0.83, recall 1.0; Datasets 2 and 3 below 80 %",
         ),
     ):
-        cells = []
-        for rule in ("paper", "deployable"):
-            others = "; ".join(
-                f"Dataset {n}: {_pct(r.accuracy)}"
-                for n in (2, 3)
-                if (r := f(key, f"dataset{n}", rule)) is not None
-            )
-            cells.append(_acc_p_r(f(key, "dataset1", rule)) + (f"; {others}" if others else ""))
-        rows.append((f"{label}, Dataset 1", paper, *cells))
+        paper_cell, deployable_cell = (
+            _acc_p_r(f(key, DATASET1, rule)) + _others(ev, key, rule)
+            for rule in (PAPER, DEPLOYABLE)
+        )
+        rows.append((f"{label}, Dataset 1", paper, paper_cell, deployable_cell))
     mse = NOT_EVALUATED if ev.severity is None else f"MSE {ev.severity.summary()['mse']:.4f}"
     rows.append(("severity perceptron (tanh)", "MSE 0.0015", mse, "(no threshold)"))
     ours = "; ".join(
         f"Dataset {n}: {_pct(r.accuracy)}"
-        for n in (1, 2, 3)
-        if (r := f("response-ratio", f"dataset{n}", "deployable")) is not None
+        for n, dataset in DETECTION_DATASETS.items()
+        if (r := f(RESPONSE_RATIO, dataset, DEPLOYABLE)) is not None
     )
     rows.append(
         (
@@ -170,6 +176,16 @@ def side_by_side(ev: Evaluation, selection: str = "ttest") -> list[tuple[str, st
     return rows
 
 
+def _others(ev: Evaluation, key: str, rule: str) -> str:
+    """'; Dataset 2: x %; Dataset 3: y %' for the datasets beyond the first that have results."""
+    others = "; ".join(
+        f"Dataset {n}: {_pct(r.accuracy)}"
+        for n in (2, 3)
+        if (r := ev.find(key, DETECTION_DATASETS[n], rule)) is not None
+    )
+    return f"; {others}" if others else ""
+
+
 def _table(header: tuple[str, ...], rows: list[tuple]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
@@ -182,7 +198,7 @@ def _counts(ev: Evaluation, dataset: str) -> str:
     if r is None:
         sev = ev.severity
         hit = sev is not None and sev.dataset == ev.datasets[dataset]
-        return f" ({len(sev.alpha)} episodes)" if hit else ""
+        return f" ({len(sev.alpha)} episodes)" if sev is not None and hit else ""
     punctured = int(np.sum(r.labels))
     return (
         f" ({len(r.labels)} episodes: {len(r.labels) - punctured} working, {punctured} punctured)"
@@ -190,9 +206,26 @@ def _counts(ev: Evaluation, dataset: str) -> str:
 
 
 def write_report(ev: Evaluation, out: Path) -> Path:
+    """`report.md`, `metrics.json`, `episode_scores.parquet` and the figures, into `out`."""
     out.mkdir(parents=True, exist_ok=True)
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
+    lines = _heading(ev) + _detector_table(ev) + _selections(ev)
+    names = _detection_figures(ev, figs)
+    severity_summary = None
+    if ev.severity is not None:
+        names += figures.severity_figures(ev.severity, figs)
+        severity_summary = ev.severity.summary()
+        lines += _severity_section(ev.severity, severity_summary)
+    lines += ["## Figures", ""] + [f"![{n}](figures/{n})" for n in names] + [""]
+    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+    _write_metrics(ev, out / "metrics.json", names, severity_summary)
+    write_episode_scores(ev, out / EPISODE_SCORES)
+    return out / "report.md"
+
+
+def _heading(ev: Evaluation) -> list[str]:
+    """The title, the simulated-rig note, the side-by-side table and what it compares."""
     lines = ["# Puncture detection: this run beside the paper", ""]
     if ev.simulated:
         lines += [SIMULATED_NOTE, ""]
@@ -218,9 +251,13 @@ def write_report(ev: Evaluation, out: Path) -> Path:
         + ", ".join(f"{k} = `{v}`{_counts(ev, k)}" for k, v in ev.datasets.items())
         + f". Models trained on `{ev.models.dataset.get('ref', '?')}`, code {__version__}.",
         "",
-        "## Every detector, both rules",
-        "",
     ]
+    return lines
+
+
+def _detector_table(ev: Evaluation) -> list[str]:
+    """Every detector on every dataset under both rules, and what the extra detectors are."""
+    lines = ["## Every detector, both rules", ""]
     rows = []
     for r in ev.detection:
         s = r.summary()
@@ -242,13 +279,17 @@ def write_report(ev: Evaluation, out: Path) -> Path:
     )
     lines += [
         "",
-        "`response-ratio` is beyond the paper: a one-class detector on the ratio of the tip's motion after the "
+        f"`{RESPONSE_RATIO}` is beyond the paper: a one-class detector on the ratio of the tip's motion after the "
         "deflation pulse to its motion after the inflation pulse (`pipeline/response.py`); "
-        "`/working-only` detectors use features selected from working episodes alone.",
-        "",
-        "## Feature selections",
+        f"`/{WORKING_ONLY}` detectors use features selected from working episodes alone.",
         "",
     ]
+    return lines
+
+
+def _selections(ev: Evaluation) -> list[str]:
+    """The features each selection method kept, once per method."""
+    lines = ["## Feature selections", ""]
     seen = set()
     for t in ev.models.detectors:
         if t.selection is not None and t.selection.method not in seen:
@@ -257,19 +298,22 @@ def write_report(ev: Evaluation, out: Path) -> Path:
                 f"- {t.selection.method}: " + ", ".join(f"`{n}`" for n in t.selection.names)
             )
     lines.append("")
+    return lines
 
+
+def _detection_figures(ev: Evaluation, figs: Path) -> list[str]:
+    """The detection figures that have results, written into `figs`; their file names."""
     names: list[str] = []
     by = {(r.key, r.dataset, r.rule): r for r in ev.detection}
-    confusion = [
-        by[k] for k in (("autoencoder/ttest", f"dataset{n}", "paper") for n in (1, 2, 3)) if k in by
-    ]
+    ae = detector_key(AUTOENCODER, TTEST)
+    confusion = [by[k] for k in ((ae, d, PAPER) for d in DETECTION_DATASETS.values()) if k in by]
     if confusion:
         names.append(
             figures.confusion_matrices(confusion, figs, "confusion_autoencoder_paper_rule.png")
         )
     confusion = [
         by[k]
-        for k in (("response-ratio", f"dataset{n}", "deployable") for n in (1, 2, 3))
+        for k in ((RESPONSE_RATIO, d, DEPLOYABLE) for d in DETECTION_DATASETS.values())
         if k in by
     ]
     if confusion:
@@ -277,36 +321,43 @@ def write_report(ev: Evaluation, out: Path) -> Path:
     d1 = [
         r
         for r in ev.detection
-        if r.dataset == "dataset1" and r.rule == "deployable" and "/working-only" not in r.key
+        if r.dataset == DATASET1
+        and r.rule == DEPLOYABLE
+        and r.key.partition("/")[2] != WORKING_ONLY
     ]
     if d1:
         names.append(figures.accuracy_per_chamber(d1, figs, "accuracy_per_chamber_dataset1.png"))
-    ae = by.get(("autoencoder/ttest", "dataset1", "deployable"))
-    if ae is not None:
-        names.append(figures.score_distributions(ae, figs, "reconstruction_errors_dataset1.png"))
+    ae_d1 = by.get((ae, DATASET1, DEPLOYABLE))
+    if ae_d1 is not None:
+        names.append(figures.score_distributions(ae_d1, figs, "reconstruction_errors_dataset1.png"))
     if ev.detection:
         names.append(figures.roc_curves(ev.detection, figs, "roc_curves.png"))
-    severity_summary = None
-    if ev.severity is not None:
-        names += figures.severity_figures(ev.severity, figs)
-        severity_summary = ev.severity.summary()
-        lines += [
-            "## Severity",
-            "",
-            f"Test MSE {severity_summary['mse']:.4f} on `{ev.severity.dataset}`.",
-            "",
-        ]
-        lines += _table(
-            ("diameter (mm)", "alpha label (mean)", "predicted (mean)"),
-            [
-                (d, f"{v['alpha_mean']:.3f}", f"{v['predicted_mean']:.3f}")
-                for d, v in severity_summary["per_diameter"].items()
-            ],
-        )
-        lines.append("")
-    lines += ["## Figures", ""] + [f"![{n}](figures/{n})" for n in names] + [""]
-    (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
+    return names
 
+
+def _severity_section(severity: SeverityResult, summary: dict[str, Any]) -> list[str]:
+    """The severity model's test MSE and its mean prediction per diameter."""
+    lines = [
+        "## Severity",
+        "",
+        f"Test MSE {summary['mse']:.4f} on `{severity.dataset}`.",
+        "",
+    ]
+    lines += _table(
+        ("diameter (mm)", "alpha label (mean)", "predicted (mean)"),
+        [
+            (d, f"{v['alpha_mean']:.3f}", f"{v['predicted_mean']:.3f}")
+            for d, v in summary["per_diameter"].items()
+        ],
+    )
+    lines.append("")
+    return lines
+
+
+def _write_metrics(
+    ev: Evaluation, path: Path, names: list[str], severity_summary: dict[str, Any] | None
+) -> None:
+    """`metrics.json`: the side-by-side rows, every detection summary, severity, figures."""
     metrics_doc = {
         "code_version": __version__,
         "simulated": ev.simulated,
@@ -320,44 +371,43 @@ def write_report(ev: Evaluation, out: Path) -> Path:
         "severity": severity_summary,
         "figures": [f"figures/{n}" for n in names],
     }
-    (out / "metrics.json").write_text(json.dumps(metrics_doc, indent=2) + "\n", encoding="utf-8")
-    write_episode_scores(ev, out / EPISODE_SCORES)
-    return out / "report.md"
+    path.write_text(json.dumps(metrics_doc, indent=2) + "\n", encoding="utf-8")
 
 
 def write_episode_scores(ev: Evaluation, path: Path) -> None:
-    """One row per (episode, detector, rule): score, threshold, decision, label; and one
-    per severity test episode (detector "severity": score = predicted, threshold = alpha
-    label). The viewer reads this to show each episode's error against its threshold."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    rows: dict[str, list] = {k: [] for k in EPISODE_SCORE_COLUMNS}
+    """One row per (episode, detector, rule): score, threshold, decision, label; and the
+    severity test episodes (alpha label and prediction) in the metadata. The viewer reads
+    this to show each episode's error against its threshold (`score_table`)."""
+    rows: dict[str, list[Any]] = {
+        "dataset": [],
+        "episode_id": [],
+        "chamber": [],
+        "detector": [],
+        "rule": [],
+        "score": [],
+        "threshold": [],
+        "predicted_punctured": [],
+        "is_punctured": [],
+    }
     for r in ev.detection:
         n = len(r.scores)
-        for k, v in (
-            ("dataset", [r.dataset] * n),
-            ("episode_id", list(r.episode_id)),
-            ("chamber", r.chamber.tolist()),
-            ("detector", [r.key] * n),
-            ("rule", [r.rule] * n),
-            ("score", r.scores.tolist()),
-            ("threshold", [r.threshold] * n),
-            ("predicted_punctured", r.predicted.tolist()),
-            ("is_punctured", r.labels.tolist()),
-        ):
-            rows[k] += v
-    table = pa.table({k: pa.array(v) for k, v in rows.items()})
-    meta = {"punctures.kind": "episode-scores", "punctures.code_version": __version__}
+        rows["dataset"] += [r.dataset] * n
+        rows["episode_id"] += list(r.episode_id)
+        rows["chamber"] += r.chamber.tolist()
+        rows["detector"] += [r.key] * n
+        rows["rule"] += [r.rule] * n
+        rows["score"] += r.scores.tolist()
+        rows["threshold"] += [r.threshold] * n
+        rows["predicted_punctured"] += r.predicted.tolist()
+        rows["is_punctured"] += r.labels.tolist()
+    severity = None
     if ev.severity is not None:
         s = ev.severity
-        meta["punctures.severity"] = json.dumps(
-            {
-                "dataset": s.dataset,
-                "episode_id": list(map(str, s.episode_id)),
-                "diameter_mm": s.diameter_mm.tolist(),
-                "alpha": s.alpha.tolist(),
-                "predicted": s.predicted.tolist(),
-            }
-        )
-    pq.write_table(table.replace_schema_metadata(meta), path)
+        severity = {
+            "dataset": s.dataset,
+            "episode_id": list(map(str, s.episode_id)),
+            "diameter_mm": s.diameter_mm.tolist(),
+            "alpha": s.alpha.tolist(),
+            "predicted": s.predicted.tolist(),
+        }
+    write_score_table(path, rows, __version__, severity)

@@ -1,7 +1,8 @@
 """An evaluation report folder: per-episode scores and severity, plus the test episodes.
 
 `punctures reproduce` / `evaluate` write `episode_scores.parquet` (one row per episode,
-detector and threshold rule; severity in the schema metadata) and `metrics.json`, whose
+detector and threshold rule; severity in the schema metadata; its format is
+`apps.score_table`, which loads neither torch nor matplotlib) and `metrics.json`, whose
 `datasets` names the split each dataset was tested on. The signals come from those
 splits through the catalog next to the report (`DIR/catalog.yaml` for `reproduce`), so
 a report view shows what each detector saw and not only its verdict.
@@ -14,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from punctures.apps.report import EPISODE_SCORE_COLUMNS
-from punctures.apps.report import EPISODE_SCORES as SCORES_FILE
-from punctures.errors import DamagedData, InvalidInput
+from punctures.apps.score_table import FILE_NAME as SCORES_FILE
+from punctures.apps.score_table import read_score_table
+from punctures.errors import DamagedData
 from punctures.viewer.filters import EpisodeFilter
 from punctures.viewer.model import Episode, Report, ScoreSeries, SeveritySeries
 
@@ -41,51 +42,34 @@ def report_catalog(folder: Path) -> Path | None:
 
 def read_report(folder: Path) -> tuple[Report, dict[str, str]]:
     """The report's series and `metrics.json["datasets"]` (name -> NAME@VERSION:split)."""
-    import pyarrow.parquet as pq
-
-    path = folder / SCORES_FILE
-    try:
-        table = pq.read_table(path)
-    except Exception as err:  # pyarrow raises several kinds on a broken file
-        raise DamagedData(
-            f"{path}: not a readable Parquet file ({err.__class__.__name__})"
-        ) from None
-    need = set(EPISODE_SCORE_COLUMNS)
-    missing = sorted(need - set(table.column_names))
-    if missing:
-        raise InvalidInput(str(path), f"not an episode-scores table: lacks {', '.join(missing)}")
-    cols = {c: np.asarray(table.column(c).to_pylist()) for c in need}
+    t = read_score_table(folder / SCORES_FILE)
     order: dict[str, dict[str, int]] = {}
-    for ds, eid in zip(cols["dataset"], cols["episode_id"], strict=True):
+    for ds, eid in zip(t.dataset, t.episode_id, strict=True):
         seen = order.setdefault(str(ds), {})
         seen.setdefault(str(eid), len(seen))
     scores: list[ScoreSeries] = []
     keys = sorted(
-        {
-            (str(d), str(k), str(r))
-            for d, k, r in zip(cols["dataset"], cols["detector"], cols["rule"], strict=True)
-        }
+        {(str(d), str(k), str(r)) for d, k, r in zip(t.dataset, t.detector, t.rule, strict=True)}
     )
     for ds, det, rule in keys:
-        m = (cols["dataset"] == ds) & (cols["detector"] == det) & (cols["rule"] == rule)
+        m = (t.dataset == ds) & (t.detector == det) & (t.rule == rule)
         scores.append(
             ScoreSeries(
                 dataset=ds,
                 detector=det,
                 rule=rule,
-                episode_id=cols["episode_id"][m].astype(str),
-                chamber=cols["chamber"][m].astype(int),
-                score=cols["score"][m].astype(float),
-                threshold=cols["threshold"][m].astype(float),
-                predicted=cols["predicted_punctured"][m].astype(bool),
-                is_punctured=cols["is_punctured"][m].astype(bool),
+                episode_id=t.episode_id[m].astype(str),
+                chamber=t.chamber[m].astype(int),
+                score=t.score[m].astype(float),
+                threshold=t.threshold[m].astype(float),
+                predicted=t.predicted_punctured[m].astype(bool),
+                is_punctured=t.is_punctured[m].astype(bool),
             )
         )
     severity = None
     severity_order: dict[str, int] = {}
-    meta = table.schema.metadata or {}
-    if b"punctures.severity" in meta:
-        s = json.loads(meta[b"punctures.severity"])
+    if t.severity is not None:
+        s = t.severity
         name = str(s["dataset"]).partition("@")[0]
         severity = SeveritySeries(
             dataset=name,
