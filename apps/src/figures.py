@@ -60,7 +60,7 @@ def accuracy_per_chamber(results: list[DetectionResult], out: Path, name: str) -
 def score_distributions(result: DetectionResult, out: Path, name: str) -> str:
     fig, ax = plt.subplots(figsize=(6, 3.5))
     s = np.maximum(result.scores, 1e-6)
-    bins = np.logspace(np.log10(s.min()), np.log10(s.max()), 40)
+    bins = np.logspace(np.log10(s.min()), np.log10(s.max()), 40).tolist()  # edges, as typed
     ax.hist(
         s[~result.labels],
         bins=bins,

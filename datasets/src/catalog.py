@@ -162,9 +162,9 @@ def _entry(data: Any, where: str, root: Path) -> DatasetEntry:
         splits = []
         for i, s in enumerate(need(data, "splits", list, where)):
             at = f"{where}.splits[{i}]"
-            entry = SplitEntry(**{k: need(s, k, t, at) for k, t in _SPLIT_TYPES})
-            safe_path(root, entry.path, f"{at}.path")
-            splits.append(entry)
+            split = SplitEntry(**{k: need(s, k, t, at) for k, t in _SPLIT_TYPES})
+            safe_path(root, split.path, f"{at}.path")
+            splits.append(split)
         entry = DatasetEntry(
             name=need(data, "name", str, where),
             version=str(need(data, "version", str, where)),
@@ -345,16 +345,10 @@ class VerifyResult:
         return {"dataset": self.ref, "ok": self.ok, "problems": self.problems}
 
 
-def verify_entry(
-    catalog: Catalog, entry: DatasetEntry, sources: Path | None = None
-) -> VerifyResult:
-    """Re-hash every split of a version; name each file that changed or went missing.
-
-    With `sources`, also re-hash the recordings the version was built from, found as
-    `sources/<campaign folder>/<session file>` (or inside `sources` itself when it is that
-    campaign folder): the check that the recordings at hand are the ones it came from."""
+def _source_problems(entry: DatasetEntry, sources: Path) -> list[str]:
+    """Each source recording of `entry` missing under `sources` or changed (sha256)."""
     problems: list[str] = []
-    for src in entry.sources if sources is not None else ():
+    for src in entry.sources:
         campaign_dir, _, session = src.file.rpartition("/")
         candidates = [sources / src.file]
         if sources.name == campaign_dir:
@@ -364,14 +358,26 @@ def verify_entry(
             problems.append(f"source {src.file} is missing under {sources}")
         elif sha256_file(path) != src.sha256:
             problems.append(f"source {path} changed since the build (sha256 differs)")
+    return problems
+
+
+def verify_entry(
+    catalog: Catalog, entry: DatasetEntry, sources: Path | None = None
+) -> VerifyResult:
+    """Re-hash every split of a version; name each file that changed or went missing.
+
+    With `sources`, also re-hash the recordings the version was built from, found as
+    `sources/<campaign folder>/<session file>` (or inside `sources` itself when it is that
+    campaign folder): the check that the recordings at hand are the ones it came from."""
+    problems = [] if sources is None else _source_problems(entry, sources)
     for split in entry.splits:
-        path = catalog.split_path(entry, split)
+        split_file = catalog.split_path(entry, split)
         shown = split.path
-        if not path.is_file():
+        if not split_file.is_file():
             problems.append(f"{shown} is missing (split {split.name})")
             continue
-        size = path.stat().st_size
-        digest = sha256_file(path)
+        size = split_file.stat().st_size
+        digest = sha256_file(split_file)
         if digest != split.sha256:
             problems.append(
                 f"{shown} changed: sha256 {digest[:16]}..., catalog says {split.sha256[:16]}... "

@@ -293,7 +293,9 @@ def _layout_facts(layout: msg.FixedLayout) -> tuple[np.dtype, np.ndarray, np.nda
     """(dtype, byte offsets of the tag bytes, their expected values) of a fixed layout."""
     dtype = layout.dtype
     expected = layout.empty(1).view(np.uint8).reshape(-1)
-    offsets = np.array([dtype.fields[f"_t{f.number}"][1] for f in layout.fields])
+    fields = dtype.fields
+    assert fields is not None  # a fixed layout is a structured dtype
+    offsets = np.array([fields[f"_t{f.number}"][1] for f in layout.fields])
     return dtype, offsets, expected[offsets]
 
 
@@ -364,7 +366,8 @@ def _finish(
         return None, "labels missing or invalid: " + "; ".join(bad)
     joined = {kind: _joined(acc, kind) for kind in _COUNT_OF}
     for kind, key in _COUNT_OF.items():
-        found = 0 if joined[kind] is None else len(joined[kind][0])
+        part = joined[kind]
+        found = 0 if part is None else len(part[0])
         if key in COUNT_FIELDS and found != end.get(key, found):
             return None, f"{end[key]} {key.replace('_', ' ')} announced, {found} found"
     imu = joined["imu"]

@@ -113,6 +113,7 @@ class Selection:
             check_range("imu_rate_hz", self.imu_rate_hz, 0.0, 100_000.0, low_inclusive=False)
 
     def matches(self, labels: dict[str, Any], rate_hz: float) -> bool:
+        assert self.chambers is not None and self.labels is not None  # set by __post_init__
         chamber = int(labels["chamber"])
         if self.protocols and labels["protocol"] not in self.protocols:
             return False

@@ -40,8 +40,8 @@ def assign(keys: Sequence[tuple[Any, ...]], ratios: dict[str, float], seed: int)
     rng = np.random.default_rng(seed)
     names = list(ratios)
     out = [""] * len(keys)
-    for key in sorted(strata):
-        members = strata[key]
+    for stratum in sorted(strata):
+        members = strata[stratum]
         perm = rng.permutation(len(members))
         start = 0
         for name, count in zip(names, stratum_counts(len(members), ratios), strict=True):

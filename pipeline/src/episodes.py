@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -17,6 +18,8 @@ from punctures.datasets.split_format import SplitColumns
 from punctures.errors import InvalidInput
 from punctures.recorder.streams import INLET, EpisodeStream
 from punctures.recorder.units import IMU_AXES
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -55,8 +58,11 @@ class EpisodeSet:
         """The episodes where `mask` is true (or at the given indices)."""
         idx = np.flatnonzero(mask) if np.asarray(mask).dtype == bool else np.asarray(mask)
 
-        def pick(xs: list | None) -> list | None:
-            return None if xs is None else [xs[i] for i in idx]
+        def pick(xs: list[T]) -> list[T]:
+            return [xs[i] for i in idx]
+
+        def maybe(xs: list[np.ndarray] | None) -> list[np.ndarray] | None:
+            return None if xs is None else pick(xs)
 
         return EpisodeSet(
             episode_id=self.episode_id[idx],
@@ -69,8 +75,8 @@ class EpisodeSet:
             t_s=pick(self.t_s),
             imu=pick(self.imu),
             valves=pick(self.valves),
-            pressure_t_s=pick(self.pressure_t_s),
-            pressure_kpa=pick(self.pressure_kpa),
+            pressure_t_s=maybe(self.pressure_t_s),
+            pressure_kpa=maybe(self.pressure_kpa),
             name=self.name,
             extra={k: v[idx] for k, v in self.extra.items()},
         )
@@ -94,7 +100,8 @@ def from_streams(streams: Sequence[EpisodeStream], name: str = "streams") -> Epi
                 t[inlet & opened], t[inlet & ~opened], t[~inlet & opened], t[~inlet & ~opened]
             )
         )
-    has_pressure = all(s.pressure is not None for s in streams)
+    pressure = [s.pressure for s in streams if s.pressure is not None]
+    has_pressure = len(pressure) == len(streams)
     return EpisodeSet(
         episode_id=np.array([f"{name}/{i}" for i in range(len(streams))], dtype=object),
         chamber=np.array([s.chamber for s in streams]),
@@ -106,10 +113,10 @@ def from_streams(streams: Sequence[EpisodeStream], name: str = "streams") -> Epi
         t_s=[(s.imu.t_ns - s.start_ns) * 1e-9 for s in streams],
         imu=[np.hstack([s.imu.accel_si, s.imu.gyro_si]) for s in streams],
         valves=valves,
-        pressure_t_s=[(s.pressure.t_ns - s.start_ns) * 1e-9 for s in streams]
+        pressure_t_s=[(p.t_ns - s.start_ns) * 1e-9 for p, s in zip(pressure, streams, strict=True)]
         if has_pressure
         else None,
-        pressure_kpa=[s.pressure.kpa for s in streams] if has_pressure else None,
+        pressure_kpa=[p.kpa for p in pressure] if has_pressure else None,
         name=name,
     )
 

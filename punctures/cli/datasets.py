@@ -8,6 +8,7 @@ go to stderr. Exit codes: 0 success, 1 damaged data or a failed check, 2 bad inp
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -77,7 +78,7 @@ def list_(catalog: Path = CATALOG, json: bool = JSON) -> None:
 
     # a catalog named with --catalog must exist; the default one may not have been made yet
     cat = load_catalog(_catalog_path(catalog), must_exist=catalog is not None)
-    rows = [
+    rows: list[dict[str, Any]] = [
         {
             "dataset": e.ref,
             "rows": e.rows,

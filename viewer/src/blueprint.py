@@ -165,14 +165,15 @@ def build_blueprint(view: ViewData, per_class: int = OVERLAY_PER_CLASS) -> rrb.B
         for c in chambers
         if len({e.label for e in view.episodes if e.chamber == c}) == 2 or len(view.episodes) > 1
     ]
+    tabs: list[rrb.Container | rrb.View]
     if view.kind == "report" and view.report is not None:
-        tabs = report_tabs(view.report) + episode_tabs + overlays
+        tabs = [*report_tabs(view.report), *episode_tabs, *overlays]
         timeline = vp.TEST_EPISODE
     elif view.kind == "dataset":
-        tabs = overlays + episode_tabs
+        tabs = [*overlays, *episode_tabs]
         timeline = vp.EPISODE_TIME
     else:
-        tabs = episode_tabs + overlays
+        tabs = [*episode_tabs, *overlays]
         timeline = vp.EPISODE_TIME
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=0),

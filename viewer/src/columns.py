@@ -8,6 +8,8 @@ with units, colours, step interpolation for valves) is logged once, as static da
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import rerun as rr
 
@@ -128,7 +130,14 @@ def _seq(positions: np.ndarray) -> list[rr.TimeColumn]:
     return [rr.TimeColumn(vp.TEST_EPISODE, sequence=np.asarray(positions, dtype=np.int64))]
 
 
-def _points(rec: rr.RecordingStream, path: str, name: str, color, marker: str, size: float) -> None:
+def _points(
+    rec: rr.RecordingStream,
+    path: str,
+    name: str,
+    color: Any,
+    marker: rr.components.MarkerShapeLike,
+    size: float,
+) -> None:
     rec.log(
         path,
         rr.SeriesPoints(names=name, colors=[color], markers=marker, marker_sizes=[size]),
@@ -192,7 +201,7 @@ def _log_episode_list(
             info.setdefault(str(e), f"chamber {c}, {'punctured' if p else 'working'}")
             if bad:
                 wrong.setdefault(str(e), []).append(f"{s.detector} ({s.rule})")
-    ids = [e for e in sorted(order, key=order.get) if e in info]
+    ids = [e for e in sorted(order, key=lambda e: order[e]) if e in info]
     if not ids:
         return
     text = [

@@ -107,9 +107,16 @@ def save_view(
 
 def spawn_view(view: ViewData, per_class: int = OVERLAY_PER_CLASS) -> None:
     rec = recording(view)
-    kwargs = {"executable_path": rerun_executable()} if rerun_executable() else {}
+    exe = rerun_executable()
     try:
-        rr.spawn(recording=rec, default_blueprint=build_blueprint(view, per_class), **kwargs)
+        if exe is None:
+            rr.spawn(recording=rec, default_blueprint=build_blueprint(view, per_class))
+        else:
+            rr.spawn(
+                recording=rec,
+                default_blueprint=build_blueprint(view, per_class),
+                executable_path=exe,
+            )
     except Exception as err:  # the viewer binary missing or failing to start
         raise InvalidInput(
             "--spawn", f"could not start the rerun viewer ({err}); use --save FILE.rrd"
