@@ -298,6 +298,87 @@ def test_report_view_has_score_and_threshold_of_every_test_episode(
     assert any(k.endswith("/labels") for k in data)  # the test episodes' signals came along
 
 
+HEAVY = ("torch", "matplotlib", "scipy", "sklearn", "numba")
+_IMPORTED_AFTER_VIEW = """
+import sys
+from punctures.cli.main import main
+try:
+    main(sys.argv[1:])
+except SystemExit as err:
+    if err.code:
+        raise
+print(" ".join(sorted({m.partition(".")[0] for m in sys.modules})))
+"""
+
+
+@pytest.mark.parametrize("kind", ["recording", "dataset", "report"])
+def test_view_save_imports_no_learning_or_plotting_package(
+    world: dict[str, Path], tmp_path: Path, kind: str
+) -> None:
+    """`punctures view ... --save` in a fresh interpreter: neither torch, matplotlib,
+    scipy, scikit-learn nor numba is ever imported, whatever the source."""
+    source = {
+        "recording": [str(sorted(world["camp"].glob("session-*.mcap"))[0])],
+        "dataset": ["small@1.0.0:test", "--catalog", str(world["catalog"])],
+        "report": [str(world["report"].parent)],
+    }[kind]
+    rrd = tmp_path / "v.rrd"
+    env = {**os.environ, "RERUN_ANALYTICS": "off", "TELEMETRY_ENABLED": "false"}
+    res = subprocess.run(
+        [sys.executable, "-c", _IMPORTED_AFTER_VIEW, "view", *source, "--save", str(rrd)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    assert rrd.is_file()
+    imported = set(res.stdout.split("\n")[-2].split())
+    assert "punctures" in imported and "rerun" in imported  # the line is the module list
+    assert imported.isdisjoint(HEAVY), sorted(imported & set(HEAVY))
+
+
+def test_score_table_reads_back_what_was_written(tmp_path: Path) -> None:
+    from punctures.apps.score_table import COLUMNS, read_score_table, write_score_table
+    from punctures.errors import InvalidInput
+
+    rows = {
+        "dataset": ["d1", "d1", "d3"],
+        "episode_id": ["c/s/0", "c/s/1", "c/s/0"],
+        "chamber": [3, 4, 3],
+        "detector": ["autoencoder/ttest"] * 3,
+        "rule": ["paper", "paper", "deployable"],
+        "score": [0.5, 2.25, 1.0],
+        "threshold": [1.0, 1.0, 0.75],
+        "predicted_punctured": [False, True, True],
+        "is_punctured": [False, True, False],
+    }
+    severity = {
+        "dataset": "severity@1.0.0:test",
+        "episode_id": ["c/s/9"],
+        "diameter_mm": [1.3],
+        "alpha": [0.6],
+        "predicted": [0.55],
+    }
+    path = tmp_path / "episode_scores.parquet"
+    write_score_table(path, rows, "test 0", severity)
+    table = read_score_table(path)
+    for column in COLUMNS:
+        assert getattr(table, column).tolist() == rows[column], column
+    assert table.severity == severity
+    meta = pq.read_schema(path).metadata
+    assert (
+        meta[b"punctures.kind"] == b"episode-scores"
+        and meta[b"punctures.code_version"] == b"test 0"
+    )
+    write_score_table(path, rows, "test 0")
+    assert read_score_table(path).severity is None
+    pq.write_table(pa.table({"dataset": ["d1"]}), path)
+    with pytest.raises(InvalidInput, match="lacks chamber, detector"):
+        read_score_table(path)
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
