@@ -48,6 +48,7 @@ from punctures.datasets.recipes import Recipe, Window, check_name
 from punctures.datasets.splits import assign
 from punctures.errors import DamagedData, InvalidInput
 from punctures.recorder.campaign_dir import session_files
+from punctures.recorder.kinds import Valve
 
 BATCH_EPISODES = 64
 
@@ -168,7 +169,7 @@ def window_of(ep: Episode, window: Window) -> tuple[int, int] | str:
     if window.anchor == "episode_start":
         anchor = ep.start_ns
     else:
-        mine = (ep.valve_chamber == ep.chamber) & (ep.valve_kind == 0) & ep.valve_open
+        mine = (ep.valve_chamber == ep.chamber) & (ep.valve_kind == Valve.INLET) & ep.valve_open
         if not mine.any():
             return f"no inlet opening of chamber {ep.chamber}: the window cannot be placed"
         anchor = int(ep.valve_t_ns[mine][0])

@@ -16,7 +16,8 @@ import numpy as np
 
 from punctures.datasets.split_format import SplitColumns
 from punctures.errors import InvalidInput
-from punctures.recorder.streams import INLET, EpisodeStream
+from punctures.recorder.kinds import Valve
+from punctures.recorder.streams import EpisodeStream
 from punctures.recorder.units import IMU_AXES
 
 T = TypeVar("T")
@@ -93,7 +94,7 @@ def from_streams(streams: Sequence[EpisodeStream], name: str = "streams") -> Epi
     for s in streams:
         mine = s.valves.chamber == s.chamber
         t = (s.valves.t_ns[mine] - s.start_ns) * 1e-9
-        inlet = s.valves.valve[mine] == INLET
+        inlet = s.valves.valve[mine] == Valve.INLET
         opened = s.valves.is_open[mine]
         valves.append(
             ValveTimes(
@@ -134,7 +135,7 @@ def from_split(split: SplitColumns) -> EpisodeSet:
     valves = []
     for i in range(len(split)):
         mine = v_ch[i] == chamber[i]
-        t, inlet, opened = v_t[i][mine], v_kind[i][mine] == "inlet", v_open[i][mine]
+        t, inlet, opened = v_t[i][mine], v_kind[i][mine] == Valve.INLET.label, v_open[i][mine]
         valves.append(
             ValveTimes(
                 t[inlet & opened], t[inlet & ~opened], t[~inlet & opened], t[~inlet & ~opened]

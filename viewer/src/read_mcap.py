@@ -17,13 +17,11 @@ from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
 from punctures.recorder import units
 from punctures.recorder.campaign_dir import session_files
+from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.session_reader import SessionRead, decode_channel, read_session
 from punctures.viewer.model import Episode
 
-VALVE_KIND_OF_ENUM = {
-    msg.VALVE_ENUM["VALVE_INLET"]: "inlet",
-    msg.VALVE_ENUM["VALVE_EXHAUST"]: "exhaust",
-}
+VALVE_KIND_OF_ENUM = {n: v.label for v, n in msg.VALVE_PROTO.items()}
 
 
 def recording_files(folder: Path) -> list[Path]:
@@ -87,7 +85,7 @@ def _episodes(session: SessionRead) -> tuple[list[Episode], int]:
     si = units.imu_si(imu)
     accel, gyro = np.ascontiguousarray(si[:3].T), np.ascontiguousarray(si[3:].T)
     valves = _sorted(session, fmt.TOPIC_VALVES, msg.VALVE)
-    n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", "7"))
+    n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", str(N_CHAMBERS)))
     pressure = _sorted(session, fmt.TOPIC_PRESSURE, msg.pressure_layout(n_ch))
     kpa = None if pressure is None else units.pressure_kpa(pressure[1])
     force = _sorted(session, fmt.TOPIC_FORCE, msg.FORCE)
