@@ -19,11 +19,11 @@ from punctures.apps import figures
 from punctures.apps.score_table import FILE_NAME as EPISODE_SCORES
 from punctures.apps.score_table import write_score_table
 from punctures.datasets.recipes import BUILTIN_RECIPES
-from punctures.pipeline.detectors import ResponseRatioDetector
+from punctures.pipeline.detectors import DetectorKind
 from punctures.pipeline.evaluation import DetectionResult, SeverityResult
 from punctures.pipeline.model_store import ModelSet
 from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, RULES
-from punctures.pipeline.training import PAPER_DETECTORS, SELECTIONS
+from punctures.pipeline.training import SELECTIONS
 
 SIMULATED_NOTE = (
     "**Numbers measured on the simulated rig are results of the simulator, not of a real "
@@ -37,8 +37,6 @@ PAPER, DEPLOYABLE = RULES  # the two threshold rules
 PAPER_AT_DEFAULT_THRESH = f"{PAPER}-{DEFAULT_PAPER_THRESH:g}"
 DATASET1, DATASET2, DATASET3, _SEVERITY = BUILTIN_RECIPES
 DETECTION_DATASETS = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
-OCSVM, IFOREST, AUTOENCODER = PAPER_DETECTORS
-RESPONSE_RATIO = ResponseRatioDetector.name
 TTEST, WORKING_ONLY = SELECTIONS
 
 
@@ -84,8 +82,11 @@ def _acc(r: DetectionResult | None) -> str:
 
 def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str, str, str]]:
     """Rows of (result, paper, this run: paper rule, this run: deployable rule)."""
-    ae = detector_key(AUTOENCODER, selection)
-    svm, forest = detector_key(OCSVM, selection), detector_key(IFOREST, selection)
+    ae = detector_key(DetectorKind.AUTOENCODER, selection)
+    svm, forest = (
+        detector_key(DetectorKind.OCSVM, selection),
+        detector_key(DetectorKind.IFOREST, selection),
+    )
     f = ev.find
     rows = [
         (
@@ -155,7 +156,7 @@ def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str,
     ours = "; ".join(
         f"Dataset {n}: {_pct(r.accuracy)}"
         for n, dataset in DETECTION_DATASETS.items()
-        if (r := f(RESPONSE_RATIO, dataset, DEPLOYABLE)) is not None
+        if (r := f(DetectorKind.RESPONSE_RATIO, dataset, DEPLOYABLE)) is not None
     )
     rows.append(
         (
@@ -279,7 +280,7 @@ def _detector_table(ev: Evaluation) -> list[str]:
     )
     lines += [
         "",
-        f"`{RESPONSE_RATIO}` is beyond the paper: a one-class detector on the ratio of the tip's motion after the "
+        f"`{DetectorKind.RESPONSE_RATIO}` is beyond the paper: a one-class detector on the ratio of the tip's motion after the "
         "deflation pulse to its motion after the inflation pulse (`pipeline/response.py`); "
         f"`/{WORKING_ONLY}` detectors use features selected from working episodes alone.",
         "",
@@ -305,7 +306,7 @@ def _detection_figures(ev: Evaluation, figs: Path) -> list[str]:
     """The detection figures that have results, written into `figs`; their file names."""
     names: list[str] = []
     by = {(r.key, r.dataset, r.rule): r for r in ev.detection}
-    ae = detector_key(AUTOENCODER, TTEST)
+    ae = detector_key(DetectorKind.AUTOENCODER, TTEST)
     confusion = [by[k] for k in ((ae, d, PAPER) for d in DETECTION_DATASETS.values()) if k in by]
     if confusion:
         names.append(
@@ -313,7 +314,7 @@ def _detection_figures(ev: Evaluation, figs: Path) -> list[str]:
         )
     confusion = [
         by[k]
-        for k in ((RESPONSE_RATIO, d, DEPLOYABLE) for d in DETECTION_DATASETS.values())
+        for k in ((DetectorKind.RESPONSE_RATIO, d, DEPLOYABLE) for d in DETECTION_DATASETS.values())
         if k in by
     ]
     if confusion:
