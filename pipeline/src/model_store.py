@@ -2,10 +2,11 @@
 
 A models folder holds `manifest.json` (what was trained, on which dataset version and
 split checksums, with which configuration and code version) and, per model, a JSON card
-plus its weights. Each detector writes and reads its own weights (`Detector.save_state`,
-`load_state`: scikit-learn estimators as skops files loaded with an explicit list of
-trusted types, torch and array state as safetensors); the card's `kind` names the class
-that reads them, so this module knows no detector type. Nothing here calls pickle.
+plus its weights. Each model writes and reads its own weights (`Detector.save_state`,
+`load_state`, and the same pair on `SeverityModel`: scikit-learn estimators as skops files
+loaded with an explicit list of trusted types, torch and array state as safetensors); a
+detector card's `kind` names the class that reads it, so this module knows no model type's
+state. Nothing here calls pickle.
 """
 
 from __future__ import annotations
@@ -13,8 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from punctures import __version__
 from punctures.errors import InvalidInput
@@ -24,12 +23,13 @@ from punctures.pipeline.response import RESPONSE_FEATURE_NAMES
 from punctures.pipeline.selection import Selection
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.signals import Preparation
-from punctures.pipeline.state_files import load_arrays, read_json, save_arrays, write_json
+from punctures.pipeline.state_files import read_json, write_json
 from punctures.pipeline.training import TrainConfig, TrainedDetector
 
 # 2: detector cards name their `kind`; every detector's state holds its `offset_` and
 # training scores (written by the detector itself)
 FORMAT_VERSION = 2
+SEVERITY_STEM = "severity"
 
 
 @dataclass
@@ -89,35 +89,13 @@ def save_models(models: ModelSet, out: Path) -> None:
         cards.append(name)
     severity_card = None
     if models.severity is not None:
-        s = models.severity
-        save_arrays(
-            out / "severity.state.safetensors",
-            {
-                "mean": s.mean_,
-                "scale": s.scale_,
-                "coef": s.coef_,
-                "intercept": np.array([s.intercept_]),
-            },
-        )
-        severity_card = "severity.json"
-        write_json(
-            out / severity_card,
-            {
-                "type": "tanh-perceptron",
-                "features": list(s.selection.names),
-                "selection": s.selection.to_dict(),
-                "t0": {
-                    "tolerance_kpa": s.tolerance_kpa,
-                    "t_min_s": s.t_min_,
-                    "t_max_s": s.t_max_,
-                    "medians_s": {f"{k:g}": v for k, v in s.t0_medians_.items()},
-                },
-                "params": {"n_features": s.n_features, "ridge": s.ridge},
-                "dataset": models.dataset,
-                "code_version": models.code_version,
-                "weights": ["severity.state.safetensors"],
-            },
-        )
+        severity_card = f"{SEVERITY_STEM}.json"
+        card = models.severity.save_state(out, SEVERITY_STEM) | {
+            "dataset": models.dataset,
+            "code_version": models.code_version,
+            "weights": [f"{SEVERITY_STEM}.state.safetensors"],
+        }
+        write_json(out / severity_card, card)
     manifest = {
         "format_version": FORMAT_VERSION,
         "code_version": models.code_version,
@@ -189,17 +167,7 @@ def load_models(folder: Path) -> ModelSet:
     severity = None
     if manifest.get("severity"):
         card = read_json(folder / manifest["severity"])
-        state = load_arrays(folder / "severity.state.safetensors")
-        severity = SeverityModel(tolerance_kpa=card["t0"]["tolerance_kpa"], **card["params"])
-        severity.selection_ = Selection.from_dict(card["selection"])
-        severity.mean_, severity.scale_, severity.coef_ = (
-            state["mean"],
-            state["scale"],
-            state["coef"],
-        )
-        severity.intercept_ = float(state["intercept"][0])
-        severity.t_min_, severity.t_max_ = card["t0"]["t_min_s"], card["t0"]["t_max_s"]
-        severity.t0_medians_ = {float(k): v for k, v in card["t0"]["medians_s"].items()}
+        severity = SeverityModel.load_state(folder, SEVERITY_STEM, card)
     return ModelSet(
         config,
         detectors,

@@ -25,6 +25,8 @@ split), fitted by regularised least squares (deterministic).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import optimize
@@ -32,6 +34,7 @@ from scipy import optimize
 from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.selection import Selection, ttest_ranking
+from punctures.pipeline.state_files import load_arrays, save_arrays
 
 
 def t0_seconds(episodes: EpisodeSet, tolerance_kpa: float = 0.5) -> np.ndarray:
@@ -62,6 +65,9 @@ def t0_seconds(episodes: EpisodeSet, tolerance_kpa: float = 0.5) -> np.ndarray:
 
 def alpha_from_t0(t0: np.ndarray, t_min: float, t_max: float) -> np.ndarray:
     return np.clip((np.log(t_max) - np.log(t0)) / (np.log(t_max) - np.log(t_min)), 0.0, 1.0)
+
+
+CARD_TYPE = "tanh-perceptron"
 
 
 @dataclass
@@ -117,3 +123,40 @@ class SeverityModel:
     @property
     def selection(self) -> Selection:
         return self.selection_
+
+    def save_state(self, folder: Path, stem: str) -> dict[str, Any]:
+        """Write the weights as `<stem>.state.safetensors`; return the card's fields that
+        describe the model (the t0 scale, the selection and the parameters)."""
+        save_arrays(
+            folder / f"{stem}.state.safetensors",
+            {
+                "mean": self.mean_,
+                "scale": self.scale_,
+                "coef": self.coef_,
+                "intercept": np.array([self.intercept_]),
+            },
+        )
+        return {
+            "type": CARD_TYPE,
+            "features": list(self.selection.names),
+            "selection": self.selection.to_dict(),
+            "t0": {
+                "tolerance_kpa": self.tolerance_kpa,
+                "t_min_s": self.t_min_,
+                "t_max_s": self.t_max_,
+                "medians_s": {f"{k:g}": v for k, v in self.t0_medians_.items()},
+            },
+            "params": {"n_features": self.n_features, "ridge": self.ridge},
+        }
+
+    @classmethod
+    def load_state(cls, folder: Path, stem: str, card: dict[str, Any]) -> SeverityModel:
+        """The model `save_state` wrote as `<stem>.*`, described by its card."""
+        state = load_arrays(folder / f"{stem}.state.safetensors")
+        model = cls(tolerance_kpa=card["t0"]["tolerance_kpa"], **card["params"])
+        model.selection_ = Selection.from_dict(card["selection"])
+        model.mean_, model.scale_, model.coef_ = state["mean"], state["scale"], state["coef"]
+        model.intercept_ = float(state["intercept"][0])
+        model.t_min_, model.t_max_ = card["t0"]["t_min_s"], card["t0"]["t_max_s"]
+        model.t0_medians_ = {float(k): v for k, v in card["t0"]["medians_s"].items()}
+        return model
