@@ -33,12 +33,15 @@ import subprocess
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import punctures
 from punctures import __version__
 from punctures.errors import DamagedData, InvalidInput
 from punctures.yamlio import dump_yaml, load_yaml
+
+if TYPE_CHECKING:
+    from punctures.datasets.split_format import SplitColumns
 
 FORMAT = "punctures-catalog/1"
 VERSION_RE = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)$")
@@ -159,9 +162,9 @@ def _entry(data: Any, where: str, root: Path) -> DatasetEntry:
         splits = []
         for i, s in enumerate(need(data, "splits", list, where)):
             at = f"{where}.splits[{i}]"
-            entry = SplitEntry(**{k: need(s, k, t, at) for k, t in _SPLIT_TYPES})
-            safe_path(root, entry.path, f"{at}.path")
-            splits.append(entry)
+            split = SplitEntry(**{k: need(s, k, t, at) for k, t in _SPLIT_TYPES})
+            safe_path(root, split.path, f"{at}.path")
+            splits.append(split)
         entry = DatasetEntry(
             name=need(data, "name", str, where),
             version=str(need(data, "version", str, where)),
@@ -342,16 +345,10 @@ class VerifyResult:
         return {"dataset": self.ref, "ok": self.ok, "problems": self.problems}
 
 
-def verify_entry(
-    catalog: Catalog, entry: DatasetEntry, sources: Path | None = None
-) -> VerifyResult:
-    """Re-hash every split of a version; name each file that changed or went missing.
-
-    With `sources`, also re-hash the recordings the version was built from, found as
-    `sources/<campaign folder>/<session file>` (or inside `sources` itself when it is that
-    campaign folder): the check that the recordings at hand are the ones it came from."""
+def _source_problems(entry: DatasetEntry, sources: Path) -> list[str]:
+    """Each source recording of `entry` missing under `sources` or changed (sha256)."""
     problems: list[str] = []
-    for src in entry.sources if sources is not None else ():
+    for src in entry.sources:
         campaign_dir, _, session = src.file.rpartition("/")
         candidates = [sources / src.file]
         if sources.name == campaign_dir:
@@ -361,20 +358,71 @@ def verify_entry(
             problems.append(f"source {src.file} is missing under {sources}")
         elif sha256_file(path) != src.sha256:
             problems.append(f"source {path} changed since the build (sha256 differs)")
+    return problems
+
+
+def verify_entry(
+    catalog: Catalog, entry: DatasetEntry, sources: Path | None = None
+) -> VerifyResult:
+    """Re-hash every split of a version; name each file that changed or went missing.
+
+    With `sources`, also re-hash the recordings the version was built from, found as
+    `sources/<campaign folder>/<session file>` (or inside `sources` itself when it is that
+    campaign folder): the check that the recordings at hand are the ones it came from."""
+    problems = [] if sources is None else _source_problems(entry, sources)
     for split in entry.splits:
-        path = catalog.split_path(entry, split)
+        split_file = catalog.split_path(entry, split)
         shown = split.path
-        if not path.is_file():
+        if not split_file.is_file():
             problems.append(f"{shown} is missing (split {split.name})")
             continue
-        size = path.stat().st_size
-        digest = sha256_file(path)
+        size = split_file.stat().st_size
+        digest = sha256_file(split_file)
         if digest != split.sha256:
             problems.append(
                 f"{shown} changed: sha256 {digest[:16]}..., catalog says {split.sha256[:16]}... "
                 f"({size} bytes, catalog says {split.bytes})"
             )
     return VerifyResult(entry.ref, not problems, problems)
+
+
+def parse_split_ref(ref: str, default_split: str = "test") -> tuple[str, str]:
+    """`dataset1@1.0.0:train` -> ("dataset1@1.0.0", "train"); the split defaults to test."""
+    dataset, sep, split = ref.partition(":")
+    return dataset, (split if sep else default_split)
+
+
+def verified_split_path(
+    ref: str, catalog_path: Path | None = None, default_split: str = "test"
+) -> tuple[Path, DatasetEntry, str]:
+    """(file, entry, split name) of one split of a catalogued version, refusing a file
+    that is missing or whose bytes changed since the build (sha256)."""
+    dataset, split = parse_split_ref(ref, default_split)
+    catalog = load_catalog(catalog_path or default_catalog_path())
+    entry = catalog.get(dataset)
+    chosen = next((s for s in entry.splits if s.name == split), None)
+    if chosen is None:
+        have = ", ".join(s.name for s in entry.splits)
+        raise InvalidInput(ref, f"{dataset} has no split {split!r}; it has {have}")
+    path = catalog.split_path(entry, chosen)
+    if not path.exists():
+        raise DamagedData(f"{path}: split file missing; run `punctures datasets verify {dataset}`")
+    if sha256_file(path) != chosen.sha256:
+        raise DamagedData(
+            f"{path}: changed since it was built (sha256 differs); run `punctures datasets verify {dataset}`"
+        )
+    return path, entry, split
+
+
+def open_split(
+    ref: str, catalog_path: Path | None = None, default_split: str = "test"
+) -> tuple[SplitColumns, DatasetEntry]:
+    """Read one split of a catalogued dataset version (`NAME@VERSION[:split]`), its sha256
+    checked first; the columns are named `NAME@VERSION:split`."""
+    from punctures.datasets.split_format import read_split  # pyarrow, only when reading
+
+    path, entry, split = verified_split_path(ref, catalog_path, default_split)
+    return read_split(path, name=f"{entry.ref}:{split}"), entry
 
 
 def default_catalog_path() -> Path:

@@ -1,14 +1,15 @@
 """The learning core (paper, sections III-D to IV-B): features, detectors, severity, evaluation.
 
-On dataset splits (`EpisodeSet`, `read_split`): `extract` computes the sixty features,
-`ttest_ranking` and `working_only_selection` choose the ones a model uses, `Detector`
-is the one interface of the puncture detectors, scikit-learn's outlier-detector contract
-(`DetectorKind` names them, `detector_class` finds one's class), `SeverityModel`
-predicts the severity alpha, `train_detectors` trains them under a `TrainConfig`,
-`evaluate_detectors` and `evaluate_severity` score them on test splits, and
-`save_models` / `load_models` keep a `ModelSet` on disk without pickle. The applications
-built on it (report, reproduce, diagnosis, recovery) are `punctures.apps`.
-See docs/pipeline.md.
+Episodes: `open_split` reads a catalogued split (`NAME@VERSION[:split]`) as an
+`EpisodeSet`; `from_split` and `from_streams` make one from split columns or from a
+rig's streams. Then: `extract` computes the sixty features; `ttest_ranking` and
+`working_only_selection` choose the ones a model uses (`Selection`); `Detector` is the
+one interface of the puncture detectors, scikit-learn's outlier-detector contract
+(`DetectorKind` names them, `detector_class` finds a kind's class); `SeverityModel`
+predicts the severity alpha; `train_detectors` trains under a `TrainConfig`;
+`evaluate_detectors` and `evaluate_severity` score on test splits; `save_models` and
+`load_models` keep a `ModelSet` on disk without pickle. The applications built on it
+(report, reproduce, diagnosis, recovery) are `punctures.apps`. See docs/pipeline.md.
 
 Every name loads its module on first use (`punctures.lazy`): torch, scikit-learn,
 scipy and numba load with the modules that compute, not with the package.
@@ -32,8 +33,10 @@ __all__ = [
     "evaluate_detectors",
     "evaluate_severity",
     "extract",
+    "from_split",
+    "from_streams",
     "load_models",
-    "read_split",
+    "open_split",
     "save_models",
     "train_detectors",
     "ttest_ranking",
@@ -41,8 +44,9 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
+    from punctures.pipeline.data import open_split
     from punctures.pipeline.detectors import Detector, DetectorKind, detector_class
-    from punctures.pipeline.episodes import EpisodeSet, read_split
+    from punctures.pipeline.episodes import EpisodeSet, from_split, from_streams
     from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
     from punctures.pipeline.features import extract
     from punctures.pipeline.model_store import ModelSet, load_models, save_models
@@ -54,7 +58,8 @@ else:
         __name__,
         {
             "detectors": ["Detector", "DetectorKind", "detector_class"],
-            "episodes": ["EpisodeSet", "read_split"],
+            "data": ["open_split"],
+            "episodes": ["EpisodeSet", "from_split", "from_streams"],
             "evaluation": ["evaluate_detectors", "evaluate_severity"],
             "features": ["extract"],
             "model_store": ["ModelSet", "load_models", "save_models"],

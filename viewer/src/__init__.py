@@ -6,6 +6,12 @@
 valve pulses, pressure and tip force, labels, scores against thresholds) to a .rrd file,
 the native viewer or the web viewer. See docs/viewer.md.
 
+Inside: `sources` reads SOURCE into the plain dataclasses of `model` (through
+`read_mcap`, `read_dataset`, `read_report`) and filters them (`filters`); `view` logs them
+as columns (`columns`, entity paths in `paths`) with a layout (`blueprint`); `readback`
+reads an .rrd file back. Reading a source loads neither the pipeline's learning packages
+nor matplotlib.
+
 Every name loads its module on first use (`punctures.lazy`): rerun only with `view`.
 """
 
