@@ -123,7 +123,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "zstd":
         return _zstd().decompress(data, max_output_size=size)
     if compression == "lz4":
-        import lz4.frame  # type: ignore[import-untyped]  # lz4 ships no type hints
+        import lz4.frame
 
         return lz4.frame.decompress(data)
     raise ValueError(f"unknown chunk compression {compression!r}")

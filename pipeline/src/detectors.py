@@ -38,10 +38,10 @@ from typing import Any, ClassVar, Self, TypeVar
 
 import numpy as np
 import torch
-from sklearn.base import BaseEstimator, OutlierMixin  # type: ignore[import-untyped]  # no hints
-from sklearn.ensemble import IsolationForest  # type: ignore[import-untyped]  # no type hints
-from sklearn.exceptions import NotFittedError  # type: ignore[import-untyped]  # no type hints
-from sklearn.svm import OneClassSVM  # type: ignore[import-untyped]  # no type hints
+from sklearn.base import BaseEstimator, OutlierMixin
+from sklearn.ensemble import IsolationForest
+from sklearn.exceptions import NotFittedError
+from sklearn.svm import OneClassSVM
 
 from punctures.errors import InvalidInput
 from punctures.pipeline.packed_forest import PackedForest
@@ -64,7 +64,7 @@ class DetectorKind(StrEnum):
     RESPONSE_RATIO = "response-ratio"
 
 
-class Detector(OutlierMixin, BaseEstimator, ABC):  # type: ignore[misc]  # sklearn: untyped
+class Detector(OutlierMixin, BaseEstimator, ABC):
     """fit on working episodes, score, decide; subclasses give the method."""
 
     kind: ClassVar[DetectorKind]
@@ -402,7 +402,7 @@ class AutoencoderDetector(Detector):
             for _ in range(self.epochs):
                 opt.zero_grad()
                 loss = torch.mean((net(x) - x) ** 2)
-                loss.backward()  # type: ignore[no-untyped-call]  # torch leaves it unannotated
+                loss.backward()
                 opt.step()
                 self.loss_curve_.append(loss.item())
         finally:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from sklearn import metrics  # type: ignore[import-untyped]  # scikit-learn ships no hints
+from sklearn import metrics
 
 from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import EpisodeSet

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import skops.io as sio  # type: ignore[import-untyped]  # skops ships no type hints
+import skops.io as sio
 import torch
 from safetensors.numpy import load_file as _load_arrays
 from safetensors.numpy import save_file as _save_arrays

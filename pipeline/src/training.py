@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
-from sklearn.model_selection import StratifiedKFold  # type: ignore[import-untyped]  # no hints
+from sklearn.model_selection import StratifiedKFold
 
 from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import Detector, DetectorKind, detector_class

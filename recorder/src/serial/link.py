@@ -17,7 +17,7 @@ import contextlib
 import threading
 import time
 
-import serial  # type: ignore[import-untyped]  # pyserial ships no type hints
+import serial
 
 from punctures.errors import EXIT_DAMAGED, InvalidInput, PuncturesError
 from punctures.recorder.serial import codec

@@ -171,7 +171,7 @@ class SimParams:
         for f in fields(cls):
             if f.name in data:
                 value = data[f.name]
-                default = f.default_factory() if callable(f.default_factory) else None  # type: ignore[misc]
+                default = f.default_factory() if callable(f.default_factory) else None
                 if is_dataclass(default):
                     value = from_mapping(type(default), value, f"sim.{f.name}")
                 kwargs[f.name] = value
