@@ -9,6 +9,7 @@ count), so the SI values round-trip to that resolution.
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -215,7 +216,7 @@ def _recorded_valves(states: dict[str, np.ndarray], chamber: int, t_ns: np.ndarr
 
 
 def _valve_events(
-    times: list[int], kinds: list[int], opens: list[bool], chamber: int
+    times: list[int], kinds: Sequence[int], opens: list[bool], chamber: int
 ) -> ValveEvents:
     order = np.argsort(np.asarray(times, np.int64), kind="stable")
     return ValveEvents(
