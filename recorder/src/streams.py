@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from punctures.recorder import units
 from punctures.recorder.conditions import Condition
 from punctures.recorder.protocols import Protocol
 
@@ -47,12 +48,12 @@ class ImuSamples:
     @property
     def accel_si(self) -> np.ndarray:
         """Specific force in m/s^2 (what an accelerometer measures: a - g)."""
-        return self.accel_counts.astype(np.float64) * self.accel_scale
+        return units.scaled(self.accel_counts, self.accel_scale)
 
     @property
     def gyro_si(self) -> np.ndarray:
         """Angular rate in rad/s."""
-        return self.gyro_counts.astype(np.float64) * self.gyro_scale
+        return units.scaled(self.gyro_counts, self.gyro_scale)
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,7 @@ class PressureSamples:
 
     @property
     def kpa(self) -> np.ndarray:
-        return (self.counts.astype(np.float64) - self.offset_counts) * self.scale_kpa
+        return units.offset_scaled(self.counts, self.offset_counts, self.scale_kpa)
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class ForceSamples:
 
     @property
     def newton(self) -> np.ndarray:
-        return (self.counts.astype(np.float64) - self.offset_counts) * self.scale_n
+        return units.offset_scaled(self.counts, self.offset_counts, self.scale_n)
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ and the viewer (which shows MCAP files) both call it, and show the same numbers.
     pressure:  kPa gauge = (counts - offset_counts) * scale_kpa
     tip force: N = (counts - offset_counts) * scale_n
 
-The functions take decoded messages (numpy structured arrays with the fields of
+`scaled` and `offset_scaled` are the two formulas; the in-memory streams
+(`streams.ImuSamples.accel_si`, ...) use them with their scalar scales. The other
+functions take decoded messages (numpy structured arrays with the fields of
 `messages.IMU`, `messages.pressure_layout(n)` and `messages.FORCE`), every product in
 float64.
 """
@@ -27,6 +29,16 @@ IMU_AXIS_NAMES = ("ax", "ay", "az", "gx", "gy", "gz")
 """The same axes, short, as feature names spell them (`ax_mean`, ..., `gz_peak`)."""
 
 
+def scaled(counts: np.ndarray, scale: Any) -> np.ndarray:
+    """SI = counts * scale, in float64 (IMU axes)."""
+    return counts.astype(np.float64) * scale
+
+
+def offset_scaled(counts: np.ndarray, offset: Any, scale: Any) -> np.ndarray:
+    """SI = (counts - offset) * scale, in float64 (pressure, tip force)."""
+    return (counts.astype(np.float64) - offset) * scale
+
+
 def _scale_field(axis: str) -> str:
     return "accel_scale" if axis.startswith("accel") else "gyro_scale"
 
@@ -38,16 +50,17 @@ def imu_si(samples: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
     float32), so a float32 result is the float64 value rounded once."""
     out = np.empty((len(IMU_AXES), len(samples)), dtype)
     for k, axis in enumerate(IMU_AXES):
-        out[k] = samples[axis].astype(np.float64) * samples[_scale_field(axis)]
+        out[k] = scaled(samples[axis], samples[_scale_field(axis)])
     return out
 
 
 def pressure_kpa(samples: np.ndarray) -> np.ndarray:
     """(n, chambers) gauge pressure in kPa of n decoded pressure messages."""
-    counts = samples["counts"].astype(np.float64)
-    return (counts - samples["offset_counts"][:, None]) * samples["scale_kpa"][:, None]
+    return offset_scaled(
+        samples["counts"], samples["offset_counts"][:, None], samples["scale_kpa"][:, None]
+    )
 
 
 def force_n(samples: np.ndarray) -> np.ndarray:
     """(n,) tip force in newtons of n decoded force messages."""
-    return (samples["counts"].astype(np.float64) - samples["offset_counts"]) * samples["scale_n"]
+    return offset_scaled(samples["counts"], samples["offset_counts"], samples["scale_n"])
