@@ -10,10 +10,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
+from recorder_helpers import cli_output
 
 from punctures.recorder.conditions import Condition
+from punctures.recorder.plans import load_plan
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.rig import EpisodeRequest
+from punctures.recorder.runner import record_campaign
 from punctures.recorder.sim import SimParams, SimulatedRig
 from punctures.recorder.sim.engine import RawTraces
 from punctures.recorder.sim.params import ImuNoiseParams
@@ -76,3 +79,39 @@ def ideal_imu_params() -> SimParams:
         gyro_drift_dps=0.0,
     )
     return dataclasses.replace(SimParams(), imu_noise=perfect)
+
+
+PAPER_PLANS = ("paper-dataset1", "paper-dataset2", "paper-dataset3", "paper-severity")
+
+
+@pytest.fixture(scope="session")
+def recordings(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("recordings")
+    for plan in PAPER_PLANS:
+        record_campaign(load_plan(plan), root / plan, progress=None)
+    return root
+
+
+@pytest.fixture(scope="session")
+def built(recordings: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The four built-in recipes built into one catalog: dataset1 from the folder of all
+    four campaigns (episodes are picked by their labels), the others from their own."""
+    cat = tmp_path_factory.mktemp("catalog") / "catalog.yaml"
+    sources = {"dataset1": recordings, "dataset2": recordings / "paper-dataset2",
+               "dataset3": recordings / "paper-dataset3", "severity": recordings / "paper-severity"}  # fmt: skip
+    for recipe, src in sources.items():
+        code, _, err = cli_output(
+            [
+                "datasets",
+                "build",
+                recipe,
+                "--from",
+                str(src),
+                "--version",
+                "1.0.0",
+                "--catalog",
+                str(cat),
+            ]
+        )
+        assert code == 0, err
+    return cat

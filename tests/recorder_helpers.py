@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import shutil
 import subprocess
@@ -43,6 +45,19 @@ def run_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
         code = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
     out, errtext = capsys.readouterr()
     return code, out, errtext
+
+
+def cli_output(args: list[str]) -> tuple[int, str, str]:
+    """Run `punctures ARGS` in this process without capsys (fixtures of any scope can
+    use it); (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(args)
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    return code, out.getvalue(), err.getvalue()
 
 
 def rerun_binary() -> str:

@@ -12,8 +12,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import rerun_check, run_cli, write_plan
 
 from punctures.recorder.mcap_format import TOPIC_IMU

@@ -8,29 +8,15 @@ Layout B: one file with many episodes (a `trial` column), labels in columns, a d
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 from pathlib import Path
 
 import duckdb
 import numpy as np
 import pytest
-
-from punctures.cli.main import main
+from recorder_helpers import cli_output
 
 RATE_A, RATE_B = 1000, 500
-
-
-def _cli(args: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(args)
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 0
-    return code, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(autouse=True)
@@ -116,7 +102,7 @@ RECIPE = (
 
 def test_layout_a_one_file_per_episode(tmp_path: Path) -> None:
     mapping, truth = write_layout_a(tmp_path)
-    code, out, err = _cli(
+    code, out, err = cli_output(
         ["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "rec" / "lab-a"), "--json"]
     )
     assert code == 0, err
@@ -124,7 +110,7 @@ def test_layout_a_one_file_per_episode(tmp_path: Path) -> None:
     recipe = tmp_path / "a.yaml"
     recipe.write_text(RECIPE.format(name="lab-a"))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = _cli(
+    code, _, err = cli_output(
         [
             "datasets",
             "build",
@@ -158,14 +144,14 @@ def test_layout_a_one_file_per_episode(tmp_path: Path) -> None:
 
 def test_layout_b_episodes_in_one_file_and_valve_columns(tmp_path: Path) -> None:
     mapping = write_layout_b(tmp_path)
-    code, _, err = _cli(
+    code, _, err = cli_output(
         ["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "rec" / "lab-b")]
     )
     assert code == 0, err
     recipe = tmp_path / "b.yaml"
     recipe.write_text(RECIPE.format(name="lab-b"))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = _cli(
+    code, _, err = cli_output(
         [
             "datasets",
             "build",
@@ -207,15 +193,17 @@ def test_mixed_sample_rates_are_refused(tmp_path: Path) -> None:
     a, _ = write_layout_a(tmp_path)
     b = write_layout_b(tmp_path)
     assert (
-        _cli(["datasets", "import-csv", str(a), "--out", str(tmp_path / "rec" / "lab-a")])[0] == 0
+        cli_output(["datasets", "import-csv", str(a), "--out", str(tmp_path / "rec" / "lab-a")])[0]
+        == 0
     )
     assert (
-        _cli(["datasets", "import-csv", str(b), "--out", str(tmp_path / "rec" / "lab-b")])[0] == 0
+        cli_output(["datasets", "import-csv", str(b), "--out", str(tmp_path / "rec" / "lab-b")])[0]
+        == 0
     )
     recipe = tmp_path / "m.yaml"
     recipe.write_text(RECIPE.format(name="mixed"))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = _cli(
+    code, _, err = cli_output(
         [
             "datasets",
             "build",
@@ -237,14 +225,22 @@ def test_bad_mappings_are_refused(tmp_path: Path) -> None:
     mapping, _ = write_layout_a(tmp_path)
     text = mapping.read_text()
     mapping.write_text(text.replace("ax_g, unit: g", "ax_missing, unit: g"))
-    code, _, err = _cli(["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")])
+    code, _, err = cli_output(
+        ["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")]
+    )
     assert code == 2 and "column 'ax_missing' not found" in err and not (tmp_path / "x").exists()
     mapping.write_text(text + "colour: blue\n")
-    code, _, err = _cli(["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")])
+    code, _, err = cli_output(
+        ["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")]
+    )
     assert code == 2 and "colour: unknown field" in err
     mapping.write_text(text.replace("unit: deg/s}\n  gyro_y", "unit: furlongs}\n  gyro_y"))
-    code, _, err = _cli(["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")])
+    code, _, err = cli_output(
+        ["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")]
+    )
     assert code == 2 and "'furlongs' is not one of" in err
     mapping.write_text(text.replace("  diameter_mm: {value: 1.06}\n", ""))
-    code, _, err = _cli(["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")])
+    code, _, err = cli_output(
+        ["datasets", "import-csv", str(mapping), "--out", str(tmp_path / "x")]
+    )
     assert code == 2 and "needs labels.diameter_mm" in err and not (tmp_path / "x").exists()

@@ -6,15 +6,12 @@ from __future__ import annotations
 import inspect
 import json
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from sklearn.base import clone
-
-sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import run_cli
+from sklearn.base import clone
 
 from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import DETECTORS, DetectorKind

@@ -4,15 +4,11 @@ from __future__ import annotations
 
 import os
 import random
-import sys
 import time
 import tty
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
 from serial_helpers import FaultyCable, raw_command, read_frames
 
 from punctures.recorder.conditions import Condition

@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
-from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import run_cli, write_plan
 
 from punctures.recorder.campaigns import PAPER_CAMPAIGN

@@ -5,15 +5,12 @@ from __future__ import annotations
 import errno
 import io
 import json
-import sys
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-
-sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import rerun_check, run_cli, write_plan
 
 from punctures.recorder import mcap_format as fmt

@@ -5,13 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import struct
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import run_cli
 
 from punctures.recorder.plans import parse_plan

@@ -5,12 +5,9 @@ terminal gives the same kinds of files and labels as the simulated rig, and pass
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
 from recorder_helpers import run_cli, write_plan
 
 from punctures.recorder.serial.emulator import Emulator

@@ -8,15 +8,12 @@ pyarrow, and the two must agree row by row.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))  # the shared helpers, when run alone
 from recorder_helpers import SMALL_PLAN, run_cli
 
 from punctures.datasets import split_format as sf

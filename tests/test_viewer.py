@@ -18,8 +18,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))  # the shared helpers, when run alone
 from recorder_helpers import SMALL_PLAN, rerun_binary, run_cli
 
 from punctures.cli.main import main
