@@ -12,7 +12,6 @@ import os
 import shutil
 from pathlib import Path
 
-import duckdb
 import pytest
 from recorder_helpers import cli_output
 
@@ -22,14 +21,6 @@ from punctures.datasets.catalog import load_catalog
 @pytest.fixture(autouse=True)
 def _cwd(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)  # never the repository root
-
-
-def _split(cat: Path, name: str, split: str) -> Path:
-    return cat.parent / name / "1.0.0" / f"{split}.parquet"
-
-
-def _q(sql: str) -> list[tuple]:
-    return duckdb.sql(sql).fetchall()
 
 
 def _copy_campaign(recordings: Path, plan: str, tmp_path: Path) -> Path:
