@@ -1,9 +1,12 @@
 # The README's commands. Each creates .venv when it is missing and installs the project
-# with its pinned dependencies (requirements.lock), so a fresh clone needs nothing else.
+# with its pinned dependencies, so a fresh clone needs nothing else: `make reproduce` the
+# runtime ones (requirements.lock), `make test` also the test tools and the independent
+# readers the tests check against (requirements-test.lock).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
+TEST_STAMP := $(VENV)/.test-stamp
 OUT ?= runs/reproduce
 
 .PHONY: FORCE reproduce test bench lint format lock clean firmware avr-toolchain
@@ -25,12 +28,16 @@ $(STAMP): pyproject.toml requirements.lock $(FILES)
 		-e . --config-settings editable_mode=strict
 	@touch $(STAMP)
 
+$(TEST_STAMP): $(STAMP) requirements-test.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements.lock -r requirements-test.lock
+	@touch $(TEST_STAMP)
+
 reproduce: $(STAMP)
 	$(BIN)/punctures reproduce --out $(OUT)
 
 # Lint, format, type check ([tool.mypy] in pyproject.toml: over the whole package, which
 # resolves through the links in punctures/), then the tests.
-test: $(STAMP) firmware
+test: $(TEST_STAMP) firmware
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy -p punctures
@@ -49,26 +56,33 @@ avr-toolchain:
 
 BENCH_STAMP := $(VENV)/.bench-stamp
 
-$(BENCH_STAMP): $(STAMP) requirements-bench.lock
+$(BENCH_STAMP): $(TEST_STAMP) requirements-bench.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements.lock -r requirements-bench.lock
 	@touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)
 	$(BIN)/python -m bench
 
-lint: $(STAMP)
+lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
 
-format: $(STAMP)
+format: $(TEST_STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
 # Re-pin after editing dependencies: a throwaway venv resolves pyproject.toml afresh.
+# Re-pin after editing dependencies: throwaway venvs resolve pyproject.toml afresh, the
+# runtime set alone, then with the extras; the test lock holds what the extras add.
+LOCK_VENV := /tmp/punctures-lock
+FREEZE = pip freeze --all --exclude-editable | grep -v -e '^-e' -e '^pip==' -e '^softbot-punctures' | sort -f
 lock:
-	rm -rf /tmp/punctures-lock && $(PYTHON) -m venv /tmp/punctures-lock
-	/tmp/punctures-lock/bin/pip install --quiet -e '.[dev]'
-	( sed -n '1,2p' requirements.lock; /tmp/punctures-lock/bin/pip freeze --all --exclude-editable | grep -v -e '^-e' -e '^pip==' ) > requirements.lock.new
+	rm -rf $(LOCK_VENV) && $(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/pip install --quiet .
+	( sed -n '1,2p' requirements.lock; $(LOCK_VENV)/bin/$(FREEZE) ) > requirements.lock.new
+	$(LOCK_VENV)/bin/pip install --quiet '.[test,dev]'
+	( sed -n '1,2p' requirements-test.lock; $(LOCK_VENV)/bin/$(FREEZE) | grep -vxF -f requirements.lock.new ) > requirements-test.lock.new
 	mv requirements.lock.new requirements.lock
+	mv requirements-test.lock.new requirements-test.lock
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache .mypy_cache
