@@ -36,11 +36,11 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder.kinds import VALVE_LABELS
 from punctures.recorder.protocols import Protocol, get_protocol
+from punctures.recorder.units import G0
 from punctures.yamlio import load_yaml
 
-G = 9.80665
 UNITS = {
-    "accel": {"m/s^2": 1.0, "g": G, "mg": G * 1e-3},
+    "accel": {"m/s^2": 1.0, "g": G0, "mg": G0 * 1e-3},
     "gyro": {"rad/s": 1.0, "deg/s": np.pi / 180.0, "mrad/s": 1e-3},
 }
 TIME_UNITS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}

@@ -18,9 +18,24 @@ float64.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
+
+G0 = 9.80665
+"""m/s^2 per g (standard gravity): the unit of the MPU-6050's accelerometer ranges."""
+
+
+def accel_scale(lsb_per_g: float) -> float:
+    """m/s^2 per accelerometer count at a full scale of `lsb_per_g` counts per g."""
+    return G0 / lsb_per_g
+
+
+def gyro_scale(lsb_per_dps: float) -> float:
+    """rad/s per gyroscope count at a full scale of `lsb_per_dps` counts per deg/s."""
+    return math.pi / 180.0 / lsb_per_dps
+
 
 IMU_AXES = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
 """The IMU's six axes in the recorded order (accelerometer x y z, then gyroscope x y z):

@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from punctures.recorder import units
 from punctures.recorder.conditions import Condition
 from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.protocols import Protocol
@@ -46,7 +47,6 @@ from punctures.recorder.streams import (
 )
 
 INCIDENT_PAD_US = 20_000  # a link incident this close to a window touches it
-G0 = 9.80665
 
 Sample = TypeVar("Sample", bound=tuple[Any, ...])  # (seq, device us, ...)
 
@@ -184,8 +184,8 @@ def _imu_samples(imu: list[ImuRecord], settings: SerialSettings) -> ImuSamples:
         seq=np.array([x[0] for x in imu], dtype=np.uint32),
         accel_counts=values[:, :3].copy(),
         gyro_counts=values[:, 3:].copy(),
-        accel_scale=G0 / cfg.accel_lsb_per_g,
-        gyro_scale=np.pi / 180.0 / cfg.gyro_lsb_per_dps,
+        accel_scale=units.accel_scale(cfg.accel_lsb_per_g),
+        gyro_scale=units.gyro_scale(cfg.gyro_lsb_per_dps),
     )
 
 

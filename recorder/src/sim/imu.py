@@ -18,10 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from punctures.recorder import units
 from punctures.recorder.rig import IMU_INTERNAL_RATE_HZ, ImuConfig
 from punctures.recorder.sim.params import ImuNoiseParams
+from punctures.recorder.units import G0
 
-G0 = 9.80665  # m/s^2 per g, the datasheet's unit
 INT16_MIN, INT16_MAX = -32768, 32767
 
 
@@ -127,9 +128,9 @@ def _to_int16(x: np.ndarray) -> np.ndarray:
 
 def accel_scale(config: ImuConfig) -> float:
     """m/s^2 per count."""
-    return G0 / config.accel_lsb_per_g
+    return units.accel_scale(config.accel_lsb_per_g)
 
 
 def gyro_scale(config: ImuConfig) -> float:
     """rad/s per count."""
-    return math.pi / 180.0 / config.gyro_lsb_per_dps
+    return units.gyro_scale(config.gyro_lsb_per_dps)
