@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 OUT ?= runs/reproduce
 
-.PHONY: FORCE reproduce test bench lint format lock clean firmware avr-toolchain
+.PHONY: FORCE reproduce test bench lint format lock clean firmware avr-toolchain mcap-interop
 
 # The editable install is setuptools' strict mode: a link tree that mypy and editors follow.
 # A link tree lists files, so adding or removing a module re-links it: $(FILES) changes
@@ -30,7 +30,7 @@ reproduce: $(STAMP)
 
 # Lint, format, type check ([tool.mypy] in pyproject.toml: over the whole package, which
 # resolves through the links in punctures/), then the tests.
-test: $(STAMP) firmware
+test: $(STAMP) firmware mcap-interop
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy -p punctures
@@ -40,6 +40,20 @@ test: $(STAMP) firmware
 # atmega2560's limits. The toolchain is Debian's; installed here when missing.
 firmware: avr-toolchain
 	$(MAKE) --no-print-directory -C recorder/src/firmware avr
+
+# @mcap/core, the TypeScript MCAP reader Foxglove and Lichtblick use, for
+# tests/test_mcap_interop.py: the versions pinned by tests/interop/package-lock.json,
+# installed with npm into .venv/node (node and npm are needed; the test skips without it).
+NODE_DIR := $(VENV)/node
+NODE_STAMP := $(NODE_DIR)/.installed-stamp
+
+$(NODE_STAMP): tests/interop/package.json tests/interop/package-lock.json
+	@mkdir -p $(NODE_DIR)
+	cp tests/interop/package.json tests/interop/package-lock.json $(NODE_DIR)/
+	npm ci --prefix $(NODE_DIR) --no-audit --no-fund --loglevel=error
+	@touch $@
+
+mcap-interop: $(NODE_STAMP)
 
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 

@@ -6,6 +6,7 @@ import contextlib
 import io
 import os
 import shutil
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -75,3 +76,44 @@ def rerun_check(path: Path, *extra: str) -> subprocess.CompletedProcess[str]:
         timeout=120,
         check=False,
     )
+
+
+def chunk_spans(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) of every top-level Chunk record of an MCAP file."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        op, ln = struct.unpack_from("<BQ", data, pos)
+        if op == 0x06:
+            out.append((pos, pos + 9 + ln))
+        pos += 9 + ln
+    return out
+
+
+def inside_a_chunk(data: bytes, fraction: float) -> int:
+    """The middle byte of the chunk nearest `fraction` of the way into the file: a byte
+    to damage that surely lies in a chunk (Message Index records follow each chunk, so
+    a fixed fraction of the file may fall among them)."""
+    target = fraction * len(data)
+    start, end = min(chunk_spans(data), key=lambda c: abs((c[0] + c[1]) / 2 - target))
+    return (start + end) // 2
+
+
+def crc_only_damage(data: bytes, fraction: float, patch: bytes) -> int:
+    """Where in the chunk nearest `fraction` of the file writing `patch` keeps the
+    compressed data decodable but changes it, so only the chunk's CRC notices."""
+    import zstandard
+
+    target = fraction * len(data)
+    start, end = min(chunk_spans(data), key=lambda c: abs((c[0] + c[1]) / 2 - target))
+    data_at = start + 9 + 28 + 4 + 4 + 8  # times, size, crc, "zstd", compressed size
+    usize, _ = struct.unpack_from("<QI", data, start + 9 + 16)
+    original = zstandard.ZstdDecompressor().decompress(data[data_at:end], max_output_size=usize)
+    for at in range((start + end) // 2, end - len(patch)):
+        chunk = data[data_at:at] + patch + data[at + len(patch) : end]
+        try:
+            out = zstandard.ZstdDecompressor().decompress(chunk, max_output_size=usize)
+        except zstandard.ZstdError:
+            continue
+        if out != original:
+            return at
+    raise AssertionError("no decodable damage found in the chunk")

@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from recorder_helpers import cli_output
+from recorder_helpers import cli_output, inside_a_chunk
 
 from punctures.datasets.catalog import load_catalog
 
@@ -91,8 +91,9 @@ def test_corrupt_chunk_is_reported(recordings: Path, tmp_path: Path) -> None:
     camp = _copy_campaign(recordings, "paper-dataset3", tmp_path)
     session = camp / "session-0001.mcap"
     data = bytearray(session.read_bytes())
+    at = inside_a_chunk(data, 0.5)
     for k in range(200):
-        data[len(data) // 2 + k] ^= 0xFF
+        data[at + k] ^= 0xFF
     session.write_bytes(bytes(data))
     cat = tmp_path / "cat" / "catalog.yaml"
     code, _, err = cli_output(
@@ -117,7 +118,7 @@ def test_recording_without_labels_is_refused(tmp_path: Path) -> None:
     import numpy as np
 
     from punctures.recorder import messages as msg
-    from punctures.recorder.mcap_writer import McapWriter, channel_counts, encode_messages
+    from punctures.recorder.mcap_writer import McapWriter, encode_messages
 
     camp = tmp_path / "nolabels"
     camp.mkdir()
@@ -128,7 +129,7 @@ def test_recording_without_labels_is_refused(tmp_path: Path) -> None:
     p["seq"] = np.arange(100)
     t = np.arange(100, dtype=np.int64) * 1_000_000
     rec = encode_messages(cid, t, p["seq"], p.view(np.uint8).reshape(100, -1))
-    w.write_chunk(rec.tobytes(), t, channel_counts(np.full(100, cid)))
+    w.write_chunk(rec.tobytes(), t, np.full(100, cid), np.arange(100) * rec.shape[1])
     w.close()
     cat = tmp_path / "cat" / "catalog.yaml"
     code, _, err = cli_output(

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
-from recorder_helpers import run_cli
+from recorder_helpers import chunk_spans, crc_only_damage, inside_a_chunk, run_cli
 
 from punctures.recorder.plans import parse_plan
 from punctures.recorder.rig import EpisodeRequest
@@ -87,7 +86,7 @@ def test_bit_flip_in_a_chunk_is_damage(tmp_path, capsys) -> None:
     path = tmp_path / "s.mcap"
     _write(path, lambda s: s)
     data = bytearray(path.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    data[inside_a_chunk(data, 0.5)] ^= 0xFF
     path.write_bytes(bytes(data))
     code, out, _ = run_cli(["recordings", "check", str(path)], capsys)
     assert code == 1 and "DAMAGED" in out
@@ -126,7 +125,8 @@ def test_a_damaged_chunk_mid_campaign_says_what_to_do(tmp_path, capsys) -> None:
     assert run_cli(["record", str(plan), "--out", str(out)], capsys)[0] == 0
     session = out / "session-0001.mcap"
     data = bytearray(session.read_bytes())
-    data[len(data) // 4 : len(data) // 4 + 4] = b"ZZZZ"  # inside an early episode's chunk
+    at = crc_only_damage(data, 0.25, b"ZZZZ")
+    data[at : at + 4] = b"ZZZZ"  # inside an early episode's chunk
     session.write_bytes(bytes(data))
     code, report, _ = run_cli(["recordings", "check", str(out)], capsys)
     assert code == 1 and "fails its CRC" in report
@@ -136,24 +136,13 @@ def test_a_damaged_chunk_mid_campaign_says_what_to_do(tmp_path, capsys) -> None:
     assert code == 1 and "record it again into a new folder" in err
 
 
-def _chunks(data: bytes) -> list[tuple[int, int]]:
-    """(start, end) of every top-level Chunk record of an MCAP file."""
-    out, pos = [], 8
-    while pos + 9 <= len(data):
-        op, ln = struct.unpack_from("<BQ", data, pos)
-        if op == 0x06:
-            out.append((pos, pos + 9 + ln))
-        pos += 9 + ln
-    return out
-
-
 def _variants(tmp_path: Path) -> dict[str, Path]:
     """One recording cut three ways: inside its last chunk (truncated), just after it
     (cut at a record boundary), and just after it with that chunk's data damaged."""
     whole = tmp_path / "whole.mcap"
     _write(whole, lambda s: s)
     data = whole.read_bytes()
-    start, end = _chunks(data)[-1]
+    start, end = chunk_spans(data)[-1]
     flipped = bytearray(data[:end])
     flipped[start + 100] ^= 0xFF
     out = {

@@ -155,9 +155,37 @@ class MessageBatch:
 
 
 def channel_counts(channels: np.ndarray) -> dict[int, int]:
-    """Messages per channel id, for `McapWriter.write_chunk`."""
+    """Messages per channel id (a chunk's, for the Statistics record)."""
     ids, n = np.unique(channels, return_counts=True)
     return {int(i): int(k) for i, k in zip(ids, n, strict=True)}
+
+
+def message_indexes(
+    log_times: np.ndarray, channels: np.ndarray, offsets: np.ndarray
+) -> tuple[bytes, dict[int, int]]:
+    """The Message Index records of one chunk and where each starts among them.
+
+    One record per channel present, in channel id order: the channel's (log time,
+    offset) pairs in chunk order, offsets into the chunk's uncompressed records (the
+    MCAP spec's layout). Seeking readers (`@mcap/core`'s indexed reader, which Foxglove
+    opens files with) need them. Vectorised: one stable sort groups the pairs by
+    channel; the loop is per channel, never per message.
+    """
+    channels = np.asarray(channels).reshape(-1)
+    order = np.argsort(channels, kind="stable")
+    pairs = np.empty((len(order), 2), "<u8")
+    pairs[:, 0] = np.asarray(log_times).reshape(-1)[order]
+    pairs[:, 1] = np.asarray(offsets).reshape(-1)[order]
+    ids, first, counts = np.unique(channels[order], return_index=True, return_counts=True)
+    parts: list[bytes] = []
+    where: dict[int, int] = {}
+    at = 0
+    for cid, i, k in zip(ids.tolist(), first.tolist(), counts.tolist(), strict=True):
+        head = struct.pack("<BQHI", fmt.OP_MESSAGE_INDEX, 2 + 4 + 16 * k, cid, 16 * k)
+        where[cid] = at
+        parts += (head, pairs[i : i + k].tobytes())
+        at += len(head) + 16 * k
+    return b"".join(parts), where
 
 
 class McapWriter:
@@ -277,10 +305,16 @@ class McapWriter:
         """Records are already with the OS; this forces them to the disk."""
         self._maybe_fsync(force=True)
 
-    def write_chunk(self, records: bytes, log_times: np.ndarray, counts: dict[int, int]) -> None:
+    def write_chunk(
+        self, records: bytes, log_times: np.ndarray, channels: np.ndarray, offsets: np.ndarray
+    ) -> None:
         """Write pre-encoded Message records (`MessageBatch.build`) as one chunk, now.
 
-        `counts` is messages per channel id (`channel_counts`), for the statistics.
+        `log_times`, `channels` and `offsets` are per message, in the order of `records`:
+        log time, channel id and where the record starts in `records` (the first n of
+        `MessageBatch.build`'s bounds). They give the statistics and the Message Index
+        records written right after the chunk, in the same write, so the file never holds
+        a chunk without its indexes.
         """
         if not records:
             return
@@ -292,18 +326,23 @@ class McapWriter:
             + struct.pack("<Q", len(data))
         )
         rec = struct.pack("<BQ", fmt.OP_CHUNK, len(body) + len(data)) + body + data
-        offset = self._write(rec)
+        indexes, index_offsets = message_indexes(log_times, channels, offsets)
+        offset = self._write(rec + indexes)
+        entries = b"".join(
+            struct.pack("<HQ", cid, offset + len(rec) + at) for cid, at in index_offsets.items()
+        )
         self._chunks.append(
             _Index(
                 offset,
                 len(rec),
-                counts=dict(counts),
+                counts=channel_counts(channels),
                 start=start,
                 end=end,
                 body=struct.pack("<QQ", start, end)
                 + struct.pack("<QQ", offset, len(rec))
-                + struct.pack("<I", 0)  # no message index records
-                + struct.pack("<Q", 0)
+                + struct.pack("<I", len(entries))
+                + entries
+                + struct.pack("<Q", len(indexes))
                 + _str(self.compression)
                 + struct.pack("<QQ", len(data), len(records)),
             )

@@ -35,7 +35,6 @@ from punctures.recorder.hold import HoldStream, RunEvent
 from punctures.recorder.mcap_writer import (
     McapWriter,
     MessageBatch,
-    channel_counts,
     encode_message,
     encode_messages,
 )
@@ -337,7 +336,7 @@ class SessionWriter:
         mark = self.writer.mark()
         try:
             if pacer is None:
-                self.writer.write_chunk(records, times, channel_counts(channels))
+                self.writer.write_chunk(records, times, channels, bounds[:-1])
             else:
                 self._paced(records, times, bounds, channels, pacer)
         except BaseException:
@@ -376,8 +375,8 @@ class SessionWriter:
                 np.array([e.t_ns]),
                 encode_message(self.ch_events, e.t_ns, self.events_written + i, data),
             )
-        records, times, _, channels = batch.build()
-        self.writer.write_chunk(records, times, channel_counts(channels))
+        records, times, bounds, channels = batch.build()
+        self.writer.write_chunk(records, times, channels, bounds[:-1])
         self.holds_written += len(holds)
         self.events_written += len(events)
 
@@ -405,7 +404,8 @@ class SessionWriter:
                 self.writer.write_chunk(
                     records[bounds[done] : bounds[released]],
                     times[done:released],
-                    channel_counts(channels[done:released]),
+                    channels[done:released],
+                    bounds[done:released] - bounds[done],
                 )
                 done, last_flush = released, now
             if done < n:
