@@ -438,7 +438,7 @@ class McapStream:
         found: tuple[np.ndarray, np.ndarray] | None = None
         if index_offsets:
             arr = np.frombuffer(inner, np.uint8)
-            offs = np.unique(np.concatenate(index_offsets))
+            offs = np.sort(np.concatenate(index_offsets))  # a repeat fails `_between`
             if len(offs) and offs.max() + 9 <= len(arr):
                 lens = _windows(arr, 9)[offs][:, 1:].copy().view("<u8").reshape(-1)
                 lens = lens.astype(np.int64)
@@ -471,18 +471,20 @@ class McapStream:
         ends = offs + 9 + lens
         if ends[-1] > len(inner) or np.any(ends[:-1] > offs[1:]):
             return False
+        if np.any(np.frombuffer(inner, np.uint8)[offs] != fmt.OP_MESSAGE):
+            return False  # an offset that is not a Message record: a damaged index
         gap_starts = np.concatenate(([0], ends))
         gap_ends = np.concatenate((offs, [len(inner)]))
-        for a, b in zip(gap_starts.tolist(), gap_ends.tolist(), strict=True):
-            if b > a:
-                try:
-                    msgs, other = _walk_records(inner[a:b])
-                except ValueError:
-                    return False
-                if msgs:
-                    return False  # messages the index leaves out: walk the whole chunk
-                for op, pos, ln in other:
-                    self._top_record(op, inner[a + pos + 9 : a + pos + 9 + ln])
+        gaps = np.flatnonzero(gap_ends > gap_starts)  # usually none: no loop per message
+        for a, b in zip(gap_starts[gaps].tolist(), gap_ends[gaps].tolist(), strict=True):
+            try:
+                msgs, other = _walk_records(inner[a:b])
+            except ValueError:
+                return False
+            if msgs:
+                return False  # messages the index leaves out: walk the whole chunk
+            for op, pos, ln in other:
+                self._top_record(op, inner[a + pos + 9 : a + pos + 9 + ln])
         return True
 
 
