@@ -8,12 +8,21 @@ the operating system, so what a chunk holds is on disk the moment it returns.
 
 Layout written, in order: magic, Header, Schema and Channel records, Metadata and
 Attachment records (all in the data section, outside chunks, so a truncated file still
-has them), then one Chunk per `write_chunk`; on `close`, Data End, the summary section
-(Schemas, Channels, Statistics, Metadata/Attachment/Chunk indexes, Summary Offsets),
-Footer and magic. A file cut anywhere is a valid prefix: every record before the cut is
-intact, and MCAP readers that scan from the front (`rerun mcap check --recover`,
-`punctures recordings check`) read it. No Message Index records are written (they are
-optional); chunk indexes carry start and end times for seeking.
+has them), then one Chunk per `write_chunk`, each followed by its Message Index records
+(one per channel in the chunk: log time and offset of each message, see
+`message_indexes`); on `close`, Data End, the summary section (Schemas, Channels,
+Statistics, Metadata/Attachment/Chunk indexes, Summary Offsets), Footer and magic.
+
+Why Message Index records, though MCAP calls them optional: seeking readers need them.
+`@mcap/core`'s `McapIndexedReader` (Foxglove, Lichtblick) refuses a chunk index that has
+start and end times but no message indexes. Each Chunk index points at its chunk's
+Message Index records (`message_index_offsets`, `message_index_length`), as the stock
+`mcap` writer does.
+
+A file cut anywhere is a valid prefix: every record before the cut is intact, and MCAP
+readers that scan from the front (`rerun mcap check --recover`, `punctures recordings
+check`) read it. A chunk and its Message Index records are one `_write`, so a rollback
+or a write error never leaves a chunk without its indexes behind.
 
 On a write error (full disk, vanished folder) the file is cut back to the end of the last
 whole record, so it never ends in a half-written chunk, and the error is raised.
