@@ -8,12 +8,21 @@ the operating system, so what a chunk holds is on disk the moment it returns.
 
 Layout written, in order: magic, Header, Schema and Channel records, Metadata and
 Attachment records (all in the data section, outside chunks, so a truncated file still
-has them), then one Chunk per `write_chunk`; on `close`, Data End, the summary section
-(Schemas, Channels, Statistics, Metadata/Attachment/Chunk indexes, Summary Offsets),
-Footer and magic. A file cut anywhere is a valid prefix: every record before the cut is
-intact, and MCAP readers that scan from the front (`rerun mcap check --recover`,
-`punctures recordings check`) read it. No Message Index records are written (they are
-optional); chunk indexes carry start and end times for seeking.
+has them), then one Chunk per `write_chunk`, each followed by its Message Index records
+(one per channel in the chunk: log time and offset of each message, see
+`message_indexes`); on `close`, Data End, the summary section (Schemas, Channels,
+Statistics, Metadata/Attachment/Chunk indexes, Summary Offsets), Footer and magic.
+
+Why Message Index records, though MCAP calls them optional: seeking readers need them.
+`@mcap/core`'s `McapIndexedReader` (Foxglove, Lichtblick) refuses a chunk index that has
+start and end times but no message indexes. Each Chunk index points at its chunk's
+Message Index records (`message_index_offsets`, `message_index_length`), as the stock
+`mcap` writer does.
+
+A file cut anywhere is a valid prefix: every record before the cut is intact, and MCAP
+readers that scan from the front (`rerun mcap check --recover`, `punctures recordings
+check`) read it. A chunk and its Message Index records are one `_write`, so a rollback
+or a write error never leaves a chunk without its indexes behind.
 
 On a write error (full disk, vanished folder) the file is cut back to the end of the last
 whole record, so it never ends in a half-written chunk, and the error is raised.
@@ -155,9 +164,37 @@ class MessageBatch:
 
 
 def channel_counts(channels: np.ndarray) -> dict[int, int]:
-    """Messages per channel id, for `McapWriter.write_chunk`."""
+    """Messages per channel id (a chunk's, for the Statistics record)."""
     ids, n = np.unique(channels, return_counts=True)
     return {int(i): int(k) for i, k in zip(ids, n, strict=True)}
+
+
+def message_indexes(
+    log_times: np.ndarray, channels: np.ndarray, offsets: np.ndarray
+) -> tuple[bytes, dict[int, int]]:
+    """The Message Index records of one chunk and where each starts among them.
+
+    One record per channel present, in channel id order: the channel's (log time,
+    offset) pairs in chunk order, offsets into the chunk's uncompressed records (the
+    MCAP spec's layout). Seeking readers (`@mcap/core`'s indexed reader, which Foxglove
+    opens files with) need them. Vectorised: one stable sort groups the pairs by
+    channel; the loop is per channel, never per message.
+    """
+    channels = np.asarray(channels).reshape(-1)
+    order = np.argsort(channels, kind="stable")
+    pairs = np.empty((len(order), 2), "<u8")
+    pairs[:, 0] = np.asarray(log_times).reshape(-1)[order]
+    pairs[:, 1] = np.asarray(offsets).reshape(-1)[order]
+    ids, first, counts = np.unique(channels[order], return_index=True, return_counts=True)
+    parts: list[bytes] = []
+    where: dict[int, int] = {}
+    at = 0
+    for cid, i, k in zip(ids.tolist(), first.tolist(), counts.tolist(), strict=True):
+        head = struct.pack("<BQHI", fmt.OP_MESSAGE_INDEX, 2 + 4 + 16 * k, cid, 16 * k)
+        where[cid] = at
+        parts += (head, pairs[i : i + k].tobytes())
+        at += len(head) + 16 * k
+    return b"".join(parts), where
 
 
 class McapWriter:
@@ -277,10 +314,16 @@ class McapWriter:
         """Records are already with the OS; this forces them to the disk."""
         self._maybe_fsync(force=True)
 
-    def write_chunk(self, records: bytes, log_times: np.ndarray, counts: dict[int, int]) -> None:
+    def write_chunk(
+        self, records: bytes, log_times: np.ndarray, channels: np.ndarray, offsets: np.ndarray
+    ) -> None:
         """Write pre-encoded Message records (`MessageBatch.build`) as one chunk, now.
 
-        `counts` is messages per channel id (`channel_counts`), for the statistics.
+        `log_times`, `channels` and `offsets` are per message, in the order of `records`:
+        log time, channel id and where the record starts in `records` (the first n of
+        `MessageBatch.build`'s bounds). They give the statistics and the Message Index
+        records written right after the chunk, in the same write, so the file never holds
+        a chunk without its indexes.
         """
         if not records:
             return
@@ -292,18 +335,23 @@ class McapWriter:
             + struct.pack("<Q", len(data))
         )
         rec = struct.pack("<BQ", fmt.OP_CHUNK, len(body) + len(data)) + body + data
-        offset = self._write(rec)
+        indexes, index_offsets = message_indexes(log_times, channels, offsets)
+        offset = self._write(rec + indexes)
+        entries = b"".join(
+            struct.pack("<HQ", cid, offset + len(rec) + at) for cid, at in index_offsets.items()
+        )
         self._chunks.append(
             _Index(
                 offset,
                 len(rec),
-                counts=dict(counts),
+                counts=channel_counts(channels),
                 start=start,
                 end=end,
                 body=struct.pack("<QQ", start, end)
                 + struct.pack("<QQ", offset, len(rec))
-                + struct.pack("<I", 0)  # no message index records
-                + struct.pack("<Q", 0)
+                + struct.pack("<I", len(entries))
+                + entries
+                + struct.pack("<Q", len(indexes))
                 + _str(self.compression)
                 + struct.pack("<QQ", len(data), len(records)),
             )
