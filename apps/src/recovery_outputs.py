@@ -1,7 +1,7 @@
 """What a recovery run writes: recovery.mcap, recovery.png and summary.json.
 
-`recovery.mcap` is a recording like any other, written by the recorder's `SessionWriter`
-with the same protobuf schemas (docs/recording-format.md): the closed-loop holds, the
+`recovery.mcap` is a recording like any other, written through the recorder's
+`campaign_recorder.write_session` with the same session facts and protobuf schemas (docs/recording-format.md): the closed-loop holds, the
 controller's events with their kind, and the diagnosis sweep's episodes.
 """
 
@@ -14,12 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from punctures import __version__
 from punctures.apps.recovery import RecoveryResult
 from punctures.recorder.campaign_dir import Identity
+from punctures.recorder.campaign_recorder import SessionFacts, write_session
 from punctures.recorder.hold import EventKind
 from punctures.recorder.kinds import N_CHAMBERS
-from punctures.recorder.session import SessionInfo, SessionWriter
 from punctures.yamlio import dump_yaml
 
 # Events the plot marks with a vertical line: the failure and the controller's verdict.
@@ -44,22 +43,21 @@ def write_outputs(result: RecoveryResult, out: Path) -> dict[str, Path]:
 
 
 def _write_mcap(result: RecoveryResult, path: Path) -> None:
-    """The run as a recording, through the recorder's writer and its protobuf schemas:
+    """The run as a recording, through the recorder's `write_session` and its schemas:
     every hold (`/setpoints`, `/pressure`, `/tip_force`, `/valves`), the controller's
     events (`/events`, with their kind) and the sweep's episodes (as in `sweep-N/`), in
     time order; the summary in the `punctures.recovery` metadata record."""
     tl = result.timeline
     episodes = sorted(tl.sweep_episodes, key=lambda item: item[1].start_ns)
-    writer = SessionWriter(
+    with write_session(
         path,
-        _session_info(result, len(episodes)),
+        _session_facts(result, len(episodes)),
         result.rig,
         with_pressure=True,
         with_force=True,
         with_holds=True,
         metadata={"punctures.recovery": {"summary_json": json.dumps(result.to_dict())}},
-    )
-    try:
+    ) as writer:
         holds, events = list(tl.holds), list(tl.events)
         for ep, stream in episodes:  # the holds and events before each episode, then it
             writer.write_holds(
@@ -70,16 +68,11 @@ def _write_mcap(result: RecoveryResult, path: Path) -> None:
             events = [e for e in events if e.t_ns >= stream.start_ns]
             writer.write_episode(stream, ep)
         writer.write_holds(holds, events)
-    except BaseException:
-        writer.abandon()
-        raise
-    writer.close()
 
 
-def _session_info(result: RecoveryResult, episodes: int) -> SessionInfo:
-    """The session facts of a recovery recording: its "plan" is the scenario and the
-    controller's configuration (the `plan.yaml` attachment), its campaign
-    `recovery-<scenario>`."""
+def _session_facts(result: RecoveryResult, episodes: int) -> SessionFacts:
+    """What a recovery recording is of: its "plan" is the scenario and the controller's
+    configuration (the `plan.yaml` attachment), its campaign `recovery-<scenario>`."""
     plan_yaml = dump_yaml(
         {
             "recovery": {
@@ -90,19 +83,7 @@ def _session_info(result: RecoveryResult, episodes: int) -> SessionInfo:
     )
     sha = hashlib.sha256(plan_yaml.encode()).hexdigest()
     name = f"recovery-{result.scenario.name}"
-    return SessionInfo(
-        campaign=name,
-        campaign_id=Identity(name, sha, result.seed, result.rig_spec, episodes).campaign_id,
-        plan_sha256=sha,
-        plan_yaml=plan_yaml,
-        session=1,
-        first_episode=0,
-        planned_episodes=episodes,
-        seed=result.seed,
-        rig=result.rig_spec,
-        realtime=False,
-        software_version=__version__,
-    )
+    return SessionFacts(Identity(name, sha, result.seed, result.rig_spec, episodes), plan_yaml)
 
 
 def plot(result: RecoveryResult, path: Path) -> None:

@@ -2,7 +2,7 @@
 
 Another lab's logger or the paper's published CSV files enter the same path as our own
 recordings: this writes a campaign folder (`session-0001.mcap`, `campaign.yaml`,
-`plan.yaml` holding the mapping) through the recorder's `SessionWriter`, so the dataset
+`plan.yaml` holding the mapping) through the recorder's `write_session`, so the dataset
 build, the viewer and `recordings check` read it like any recording. The mapping YAML
 (docs/datasets.md) is read by `csv_mapping`; the CSV files become episodes in
 `csv_episodes`; this module writes them. The folder appears whole or not at all.
@@ -29,11 +29,11 @@ from punctures.datasets.csv_episodes import (
 )
 from punctures.datasets.csv_mapping import Mapping
 from punctures.errors import InvalidInput
+from punctures.recorder.campaign_dir import Identity
+from punctures.recorder.campaign_recorder import SessionFacts, write_session
 from punctures.recorder.plans import PlannedEpisode
 from punctures.recorder.rig import ImuConfig, RigDescription
-from punctures.recorder.session import SessionInfo, SessionWriter
 from punctures.validate import check_output_dir
-from punctures.yamlio import dump_yaml
 
 EPISODE_GAP_NS = 1_000_000_000
 
@@ -77,8 +77,8 @@ def import_csv(mapping: Mapping, out: Path) -> ImportResult:
     for path in files:
         digest.update(path.read_bytes())
     rig = _rig(mapping, episodes)
-    info = _session_info(mapping, digest.hexdigest()[:16], len(episodes))
-    by_label = _write_campaign(out, mapping, info, rig, episodes)
+    facts = _session_facts(mapping, digest.hexdigest()[:16], len(episodes))
+    by_label = _write_campaign(out, mapping, facts, rig, episodes)
     return ImportResult(out, len(files), len(episodes), by_label)
 
 
@@ -104,26 +104,23 @@ def _rig(mapping: Mapping, episodes: list[CsvEpisode]) -> RigDescription:
     )
 
 
-def _session_info(mapping: Mapping, campaign_id: str, n_episodes: int) -> SessionInfo:
-    return SessionInfo(
-        campaign=mapping.campaign,
-        campaign_id=campaign_id,
+def _session_facts(mapping: Mapping, campaign_id: str, n_episodes: int) -> SessionFacts:
+    """The imported campaign: its plan is the mapping, its id the mapping's and the
+    files' content (a re-export of other data is another campaign)."""
+    identity = Identity(
+        plan=f"import-csv:{mapping.source.name}",
         plan_sha256=hashlib.sha256(mapping.text.encode()).hexdigest(),
-        plan_yaml=mapping.text,
-        session=1,
-        first_episode=0,
-        planned_episodes=n_episodes,
         seed=0,
         rig=f"import:{mapping.rig_id}",
-        realtime=False,
-        software_version=_version(),
+        episodes=n_episodes,
     )
+    return SessionFacts(identity, mapping.text, name=mapping.campaign, content_id=campaign_id)
 
 
 def _write_campaign(
     out: Path,
     mapping: Mapping,
-    info: SessionInfo,
+    facts: SessionFacts,
     rig: RigDescription,
     episodes: list[CsvEpisode],
 ) -> dict[str, int]:
@@ -134,18 +131,7 @@ def _write_campaign(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
-        by_label = _write_session(tmp / "session-0001.mcap", mapping, info, rig, episodes)
-        (tmp / "plan.yaml").write_text(mapping.text, encoding="utf-8")
-        manifest = {
-            "format": "punctures-campaign/1",
-            "plan": f"import-csv:{mapping.source.name}",
-            "plan_sha256": info.plan_sha256,
-            "seed": 0,
-            "rig": info.rig,
-            "episodes": len(episodes),
-            "campaign_id": info.campaign_id,
-        }
-        (tmp / "campaign.yaml").write_text(dump_yaml(manifest), encoding="utf-8")
+        by_label = _write_session(tmp / "session-0001.mcap", mapping, facts, rig, episodes)
         if out.exists():
             out.rmdir()
         os.rename(tmp, out)
@@ -157,17 +143,19 @@ def _write_campaign(
 def _write_session(
     path: Path,
     mapping: Mapping,
-    info: SessionInfo,
+    facts: SessionFacts,
     rig: RigDescription,
     episodes: list[CsvEpisode],
 ) -> dict[str, int]:
-    """Every episode into one session file, one after the other on the clock, numbered
-    per chamber and state unless a repetition label says otherwise."""
+    """Every episode into one session file (with the folder's plan and manifest), one
+    after the other on the clock, numbered per chamber and state unless a repetition
+    label says otherwise."""
     by_label: dict[str, int] = {}
-    writer = SessionWriter(path, info, rig, with_pressure=False, with_force=False)
     clock = 0
     reps: dict[tuple[int, str], int] = {}
-    try:
+    with write_session(
+        path, facts, rig, with_pressure=False, with_force=False, manifest=True
+    ) as writer:
         for i, ep in enumerate(episodes):
             chamber, cond = condition_of(ep.labels, f"{ep.file}")
             state = "punctured" if cond.diameter_mm(chamber) > 0 else "working"
@@ -179,14 +167,4 @@ def _write_session(
             writer.write_episode(stream, planned)
             clock = stream.end_ns + EPISODE_GAP_NS
             by_label[state] = by_label.get(state, 0) + 1
-    except BaseException:
-        writer.abandon()
-        raise
-    writer.close()
     return by_label
-
-
-def _version() -> str:
-    from punctures import __version__
-
-    return __version__

@@ -2,10 +2,12 @@
 
 `punctures record` (`runner.record_campaign`) runs a plan on a rig through a
 `CampaignRecorder`, and so does anything that runs episodes itself and wants them kept
-as a campaign (the online diagnosis sweep, through `record_episodes`). The folder, its
-plan and manifest (`campaign_dir`), the next session file, its metadata
-(`session_info`) and the rules for a full disk are therefore the same for every campaign,
-and `recordings check`, the datasets stage and the viewer read them all alike.
+as a campaign (the online diagnosis sweep, through `record_episodes`). A recording
+written in one go from data already at hand (a recovery run, imported CSV files) goes
+through `write_session`. The session facts and the manifest come from one place
+(`SessionFacts`), the folder and its resume rules from `campaign_dir`, so every session
+file carries the same metadata and `recordings check`, the datasets stage and the
+viewer read them all alike.
 
 The steps, in the order a recording uses them: open the folder (`CampaignRecorder(...)`:
 new, or resumed at its first missing episode), open the session file for the rig
@@ -16,13 +18,18 @@ an error). `disk_error` turns a write error into the one-line error a user sees.
 from __future__ import annotations
 
 import errno
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from punctures import __version__
 from punctures.recorder.campaign_dir import (
+    MANIFEST,
     PLAN_FILE,
     CampaignState,
+    Identity,
     RecordingError,
     prepare,
     session_path,
@@ -31,31 +38,49 @@ from punctures.recorder.plans import Plan, PlannedEpisode
 from punctures.recorder.rig import RigDescription
 from punctures.recorder.session import Pacer, SessionInfo, SessionWriter
 from punctures.recorder.streams import EpisodeStream
+from punctures.yamlio import dump_yaml
 
 
-def session_info(
-    plan: Plan,
-    state: CampaignState,
-    folder: Path,
-    seed: int,
-    rig_spec: str,
-    realtime: bool,
-    planned: int,
-) -> SessionInfo:
-    """The session-level facts of the next session file of a prepared campaign folder."""
-    return SessionInfo(
-        campaign=plan.name,
-        campaign_id=state.identity.campaign_id,
-        plan_sha256=state.identity.plan_sha256,
-        plan_yaml=(folder / PLAN_FILE).read_text("utf-8"),
-        session=state.next_session,
-        first_episode=state.done,
-        planned_episodes=planned,
-        seed=seed,
-        rig=rig_spec,
-        realtime=realtime,
-        software_version=__version__,
-    )
+@dataclass(frozen=True)
+class SessionFacts:
+    """What a session file is a recording of: the campaign's identity (`campaign.yaml`),
+    the plan text (`plan.yaml`), the campaign name the episodes carry and the campaign id.
+
+    Every writer of session files builds its `SessionInfo` and manifest from these, so a
+    recorded campaign, a diagnosis sweep, a recovery run and imported CSV data carry the
+    same session facts. The id is the identity's (plan sha, seed, rig) unless the data
+    say otherwise: imported files are identified by their content (`csv_import`).
+    """
+
+    identity: Identity
+    plan_yaml: str
+    name: str = ""  # the episodes' `campaign` label; default: the identity's plan name
+    content_id: str = ""  # a campaign id given by the data; default: the identity's
+
+    @property
+    def campaign_id(self) -> str:
+        return self.content_id or self.identity.campaign_id
+
+    def info(self, session: int = 1, first_episode: int = 0, realtime: bool = False) -> SessionInfo:
+        """The `punctures.session` metadata of session number `session`."""
+        ident = self.identity
+        return SessionInfo(
+            campaign=self.name or ident.plan,
+            campaign_id=self.campaign_id,
+            plan_sha256=ident.plan_sha256,
+            plan_yaml=self.plan_yaml,
+            session=session,
+            first_episode=first_episode,
+            planned_episodes=ident.episodes,
+            seed=ident.seed,
+            rig=ident.rig,
+            realtime=realtime,
+            software_version=__version__,
+        )
+
+    def manifest(self) -> dict[str, Any]:
+        """The `campaign.yaml` content: `Identity.to_dict`, with this campaign id."""
+        return self.identity.to_dict() | {"campaign_id": self.campaign_id}
 
 
 class CampaignRecorder:
@@ -129,14 +154,8 @@ class CampaignRecorder:
         episodes = list(episodes)
         self.writer = SessionWriter(
             self.path,
-            session_info(
-                self.plan,
-                self.state,
-                self.folder,
-                self.seed,
-                self.rig_spec,
-                self.realtime,
-                self.total,
+            SessionFacts(self.state.identity, (self.folder / PLAN_FILE).read_text("utf-8")).info(
+                self.state.next_session, self.state.done, self.realtime
             ),
             rig,
             with_pressure=any(e.protocol.record_pressure for e in episodes),
@@ -197,3 +216,43 @@ def record_episodes(
         raise
     recorder.close()
     return recorder.path
+
+
+@contextmanager
+def write_session(
+    path: Path,
+    facts: SessionFacts,
+    rig: RigDescription,
+    *,
+    with_pressure: bool,
+    with_force: bool,
+    with_holds: bool = False,
+    metadata: Mapping[str, Mapping[str, str]] | None = None,
+    manifest: bool = False,
+) -> Iterator[SessionWriter]:
+    """One whole session file of `facts`, written in one go by the caller through the
+    `SessionWriter` this yields (episodes; holds and events with `with_holds`).
+
+    For recordings made outside `punctures record`: a recovery run (`recovery.mcap`,
+    `manifest=False`: its folder holds the sweeps' campaigns) and imported CSV data (a
+    campaign folder: `manifest` writes `plan.yaml` and `campaign.yaml` beside the file
+    once it is closed). An error abandons the file, which stays a valid prefix.
+    """
+    writer = SessionWriter(
+        path,
+        facts.info(),
+        rig,
+        with_pressure=with_pressure,
+        with_force=with_force,
+        with_holds=with_holds,
+        metadata=metadata,
+    )
+    try:
+        yield writer
+    except BaseException:
+        writer.abandon()
+        raise
+    writer.close()
+    if manifest:
+        (path.parent / PLAN_FILE).write_text(facts.plan_yaml, encoding="utf-8")
+        (path.parent / MANIFEST).write_text(dump_yaml(facts.manifest()), encoding="utf-8")
