@@ -22,9 +22,9 @@ class OperatorRig(SimulatedRig):
 def operator_rig(monkeypatch):
     monkeypatch.setattr(
         runner,
-        "make_rig",
-        lambda spec, seed, first, realtime, last_end=None: OperatorRig(
-            seed=seed, first_episode=first
+        "open_rig",
+        lambda spec, *, seed, first_episode, last_end_ns=None, realtime=False: OperatorRig(
+            seed=seed, first_episode=first_episode
         ),
     )
 

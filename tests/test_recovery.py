@@ -235,10 +235,10 @@ def test_rig_clock_is_part_of_the_rig_interface():
 
 def test_serial_rig_clock_follows_its_episodes():
     from punctures.recorder.protocols import LOCALISATION
-    from punctures.recorder.runner import make_rig
+    from punctures.recorder.rigs import open_rig
     from punctures.recorder.serial.emulator import Emulator
 
-    with Emulator(seed=0) as emu, make_rig(emu.spec, 0, 0, False) as rig:
+    with Emulator(seed=0) as emu, open_rig(emu.spec, seed=0) as rig:
         before = rig.now_ns()
         rig.pre_inflate()
         stream = rig.run(LOCALISATION, 1)

@@ -11,12 +11,6 @@ from punctures.errors import InvalidInput
 from punctures.validate import check_output_dir
 
 
-def _open_rig(spec: str, seed: int):
-    from punctures.recorder.runner import make_rig
-
-    return make_rig(spec, seed, 0, False)
-
-
 def diagnose(
     rig: str = typer.Option("sim", "--rig", help="'sim' (the simulated rig) or 'serial:PORT'."),
     models: Path = typer.Option(..., "--models", help="A models folder from `punctures train`."),
@@ -40,10 +34,11 @@ def diagnose(
     """Sweep the seven chambers and report each: working or punctured, severity, keep/exclude."""
     from punctures.apps.diagnosis import diagnose as run
     from punctures.pipeline.model_store import load_models
+    from punctures.recorder.rigs import open_rig
 
     condition = condition_from_options(puncture, contact)
     model_set = load_models(models)
-    with _open_rig(rig, seed) as r:
+    with open_rig(rig, seed=seed) as r:
         r.apply_condition(condition)
         result, _ = run(
             r,
@@ -80,6 +75,7 @@ def recover(
     from punctures.apps.recovery import RecoveryConfig, RecoveryController, get_scenario
     from punctures.apps.recovery_outputs import write_outputs
     from punctures.pipeline.model_store import load_models
+    from punctures.recorder.rigs import open_rig
     from punctures.yamlio import load_yaml
 
     chosen = get_scenario(scenario)
@@ -90,7 +86,7 @@ def recover(
         raise InvalidInput("--rig", "recovery scenarios run on the simulated rig only (--rig sim)")
     model_set = load_models(models)
     check_output_dir("--out", out)
-    with _open_rig(rig, seed) as r:
+    with open_rig(rig, seed=seed) as r:
         controller = RecoveryController(r, model_set, cfg, record_dir=out, seed=seed)
         result = controller.run(chosen)
     paths = write_outputs(result, out)

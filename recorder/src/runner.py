@@ -96,26 +96,6 @@ class StopFlag:
             signal.signal(signal.SIGINT, self._old)  # type: ignore[arg-type]
 
 
-def make_rig(
-    spec: str, seed: int, first_episode: int, realtime: bool, last_end_ns: int | None = None
-) -> Rig:
-    """The rig for `--rig`; the simulated one starts at the campaign's next episode, with
-    its clock where the last complete episode left it, so a resumed campaign records the
-    same episodes, bit for bit, as an unbroken one."""
-    if spec == "sim":
-        from punctures.recorder.sim import SimParams, SimulatedRig
-
-        clock = 0 if last_end_ns is None else last_end_ns + round(SimParams().inter_episode_s * 1e9)
-        # small batches in real time: the first episode must not wait for 1024 others
-        return SimulatedRig(
-            seed=seed,
-            first_episode=first_episode,
-            clock_ns=clock,
-            batch_size=4 if realtime else 256,
-        )
-    return open_rig(spec, seed=seed)
-
-
 def record_campaign(
     plan: Plan,
     out: Path,
@@ -173,7 +153,13 @@ def _already_complete(plan: Plan, out: Path, total: int, progress: TextIO | None
 def _open_rig(campaign: CampaignRecorder, rig_spec: str, seed: int, realtime: bool) -> Rig:
     """The rig, started where the campaign stands; a new folder is undone if it fails."""
     try:
-        return make_rig(rig_spec, seed, campaign.done, realtime, campaign.last_end_ns)
+        return open_rig(
+            rig_spec,
+            seed=seed,
+            first_episode=campaign.done,
+            last_end_ns=campaign.last_end_ns,
+            realtime=realtime,
+        )
     except BaseException:
         campaign.discard_if_new()
         raise
