@@ -84,7 +84,6 @@ format: $(TEST_STAMP)
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-# Re-pin after editing dependencies: a throwaway venv resolves pyproject.toml afresh.
 # Re-pin after editing dependencies: throwaway venvs resolve pyproject.toml afresh, the
 # runtime set alone, then with the extras; the test lock holds what the extras add.
 LOCK_VENV := /tmp/punctures-lock

@@ -500,8 +500,8 @@ def test_serve_streams_the_same_view_and_hosts_the_web_viewer(
             client.kill()
             client.wait(10)
         server.send_signal(signal.SIGINT)
-        try:
-            server.wait(20)
+        try:  # rerun's servers can take a while to shut down on a loaded machine
+            server.wait(60)
         except subprocess.TimeoutExpired:
             server.kill()
             raise

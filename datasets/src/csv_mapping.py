@@ -36,7 +36,7 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder.kinds import VALVE_LABELS
 from punctures.recorder.protocols import Protocol, get_protocol
-from punctures.recorder.units import G0
+from punctures.recorder.units import G0, IMU_AXES
 from punctures.yamlio import load_yaml
 
 UNITS = {
@@ -44,7 +44,7 @@ UNITS = {
     "gyro": {"rad/s": 1.0, "deg/s": np.pi / 180.0, "mrad/s": 1e-3},
 }
 TIME_UNITS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
-SIGNALS = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
+SIGNALS = IMU_AXES
 LABELS = ("chamber", "state", "diameter_mm", "contact", "repetition")
 MAPPING_FIELDS = (
     "campaign", "rig_id", "root", "files", "episodes", "time", "rate_hz", "columns",

@@ -77,7 +77,13 @@ def log_episode(rec: rr.RecordingStream, ep: Episode) -> None:
         for c in range(ep.pressure_kpa.shape[1]):
             path = vp.pressure(ep.key, c + 1)
             width = 2.5 if c + 1 == ep.chamber else 1.0
-            _series(rec, path, f"chamber {c + 1} (kPa)", _CHAMBER_COLORS[c % 7], widths=[width])
+            _series(
+                rec,
+                path,
+                f"chamber {c + 1} (kPa)",
+                _CHAMBER_COLORS[c % len(_CHAMBER_COLORS)],
+                widths=[width],
+            )
             rec.send_columns(
                 path, indexes=pidx, columns=rr.Scalars.columns(scalars=ep.pressure_kpa[:, c])
             )
