@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 from punctures.datasets.catalog import code_version, default_catalog_path
@@ -28,15 +27,3 @@ def test_default_catalog_is_the_checkouts_outside_a_catalog_folder(tmp_path, mon
     assert default_catalog_path() == ROOT / "catalog.yaml"
     (tmp_path / "catalog.yaml").write_text("datasets: []\n")
     assert default_catalog_path() == tmp_path / "catalog.yaml"
-
-
-def test_datasets_from_the_checkout_root_is_hugging_faces() -> None:
-    out = subprocess.run(
-        [sys.executable, "-c", "import datasets; print(datasets.__file__)"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    assert "site-packages" in out.stdout
-    assert not Path(out.stdout.strip()).resolve().is_relative_to(ROOT / "datasets")

@@ -36,6 +36,7 @@ def layer(module: str) -> str:
 
 
 def imported(tree: ast.AST) -> list[str]:
+    """The project modules a module imports (absolute imports; see `relative`)."""
     names: list[str] = []
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -46,6 +47,15 @@ def imported(tree: ast.AST) -> list[str]:
         elif isinstance(node, ast.Import):
             names += [a.name for a in node.names if a.name.split(".")[0] == "punctures"]
     return names
+
+
+def relative(tree: ast.AST) -> list[str]:
+    """Relative imports, which the package does not use, so every import names its layer."""
+    return [
+        "." * node.level + (node.module or "")
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.level > 0
+    ]
 
 
 def modules() -> list[tuple[str, Path]]:
@@ -62,7 +72,9 @@ def violations() -> list[str]:
     bad = []
     for name, path in modules():
         src = layer(name)
-        for target in imported(ast.parse(path.read_text(encoding="utf-8"))):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        bad += [f"{name} imports {r} (a relative import)" for r in relative(tree)]
+        for target in imported(tree):
             dst = layer(target)
             if dst == src:
                 continue
@@ -94,3 +106,7 @@ def test_imports_point_only_downwards() -> None:
 )
 def test_the_checker_sees_an_import(source: str, expected: str) -> None:
     assert [layer(n) for n in imported(ast.parse(source))] == [expected]
+
+
+def test_the_checker_sees_a_relative_import() -> None:
+    assert relative(ast.parse("from ..pipeline import features")) == ["..pipeline"]
