@@ -37,7 +37,6 @@ import numpy as np
 from punctures.apps.diagnosis_core import score_episodes
 from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import from_streams
-from punctures.pipeline.features import FEATURE_NAMES
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.campaign_recorder import record_episodes
 from punctures.recorder.conditions import Condition
@@ -129,9 +128,6 @@ class Diagnosis:
 
 def check_compatible(models: ModelSet, rig: RigDescription, detector: str) -> None:
     """Refuse models that were not trained for this rig's data (one clear error)."""
-    names = getattr(models, "feature_names", None) or FEATURE_NAMES
-    if tuple(names) != FEATURE_NAMES:
-        raise InvalidInput("--models", "trained on another feature set; retrain them")
     rate = float(models.dataset.get("imu_rate_hz", DEFAULT_IMU_RATE_HZ))
     if abs(rate - rig.imu.rate_hz) > 1e-9:
         raise InvalidInput(
