@@ -17,6 +17,7 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import DETECTORS, DetectorKind
 from punctures.pipeline.episodes import from_streams
 from punctures.pipeline.evaluation import EvaluationTarget, evaluate_detectors
+from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.model_store import ModelSet, load_models, save_models
 from punctures.pipeline.training import TrainConfig, TrainedDetector, train_detectors
 from punctures.recorder.conditions import Condition
@@ -127,7 +128,7 @@ def models_dir(data, tmp_path_factory) -> Path:
     """One detector of every kind in a models folder, through the model store."""
     train = data[0]
     detectors = [
-        TrainedDetector(str(kind), _fitted(kind, train), "response", None, 1.0)
+        TrainedDetector(str(kind), _fitted(kind, train), FeatureSet.RESPONSE, None, 1.0)
         for kind in DetectorKind
     ]
     folder = tmp_path_factory.mktemp("models")

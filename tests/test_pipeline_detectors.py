@@ -15,7 +15,10 @@ from punctures.pipeline.detectors import (
     OneClassSVMDetector,
 )
 from punctures.pipeline.episodes import from_streams
+from punctures.pipeline.evaluation import evaluate_detectors
+from punctures.pipeline.kinds import DetectorKind, FeatureSet
 from punctures.pipeline.severity import SeverityModel, alpha_from_t0, t0_seconds
+from punctures.pipeline.thresholds import Rule
 from punctures.pipeline.training import TrainConfig, paper_features, train_detectors
 from punctures.recorder.conditions import Condition
 from punctures.recorder.protocols import LOCALISATION, SEVERITY
@@ -133,6 +136,32 @@ def test_training_never_shows_a_detector_a_punctured_episode(monkeypatch):
         rows = punctured_features[:, list(t.selection.indices)]
         for X in fitted:  # no fitting row equals a punctured episode's features
             assert not any(np.any(np.all(np.isclose(X, r), axis=1)) for r in rows)
+
+
+def _small_localisation_set():
+    requests = [
+        EpisodeRequest(LOCALISATION, c, Condition()) for c in (1, 2, 3, 4, 5) for _ in range(3)
+    ]
+    requests += [EpisodeRequest(LOCALISATION, c, Condition({c: 1.06})) for c in (1, 2, 3)]
+    return from_streams(list(SimulatedRig(seed=3).run_many(requests)))
+
+
+def test_a_detector_reads_the_feature_set_its_class_declares(monkeypatch):
+    """Training and evaluation choose a detector's inputs by its class's `feature_set`,
+    not by its name: the one-class SVM declared on the response ratios is trained once,
+    on the two ratios, without a selection, and gets no batch-relative paper rule."""
+    episodes = _small_localisation_set()
+    config = TrainConfig(detectors=(DetectorKind.OCSVM, DetectorKind.AUTOENCODER), folds=3)
+    monkeypatch.setattr(OneClassSVMDetector, "feature_set", FeatureSet.RESPONSE)
+    monkeypatch.setattr(AutoencoderDetector, "feature_set", FeatureSet.RESPONSE)
+    trained = train_detectors(episodes, config)
+    assert [t.key for t in trained] == ["ocsvm", "autoencoder"]
+    for t in trained:
+        assert t.feature_set == FeatureSet.RESPONSE and t.selection is None
+        assert t.detector.n_features_in_ == 2
+    results = evaluate_detectors(trained, {"d": episodes}, config)
+    autoencoder_rules = [r.rule for r in results if r.key == "autoencoder"]
+    assert autoencoder_rules == [Rule.DEPLOYABLE]  # the batch rule is for the sixty features
 
 
 def test_severity_labels_and_perceptron():

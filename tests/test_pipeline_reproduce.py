@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from punctures.apps.report import EPISODE_SCORES
+from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.model_store import load_models
 
 PUNCTURES = [sys.executable, "-m", "punctures.cli.main"]
@@ -150,7 +151,7 @@ def test_saved_models_load_without_pickle_and_score_the_same(quick, tmp_path):
     again = load_models(out)
     x = np.random.default_rng(0).normal(size=(5, 20))
     for a, b in zip(models.detectors, again.detectors, strict=True):
-        if a.feature_set == "paper60":
+        if a.feature_set == FeatureSet.PAPER60:
             np.testing.assert_allclose(
                 a.detector.anomaly_score(x), b.detector.anomaly_score(x), rtol=1e-9
             )

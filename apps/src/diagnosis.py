@@ -37,6 +37,7 @@ import numpy as np
 from punctures.apps.diagnosis_core import score_episodes
 from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import from_streams
+from punctures.pipeline.kinds import DetectorKind
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.campaign_recorder import record_episodes
 from punctures.recorder.conditions import Condition
@@ -46,7 +47,8 @@ from punctures.recorder.protocols import LOCALISATION, Protocol
 from punctures.recorder.rig import EpisodeRequest, Rig, RigDescription
 from punctures.recorder.streams import EpisodeStream
 
-DEFAULT_DETECTOR = "response-ratio"
+# plain text, not the enum member: it is written into YAML (the recovery plan attachment)
+DEFAULT_DETECTOR: str = DetectorKind.RESPONSE_RATIO.value
 SEVERITY_LIMIT = 0.3  # paper IV-C: below it a punctured chamber keeps working
 SEVERITY_SOURCES = ("auto", "pressure", "imu")
 DEFAULT_IMU_RATE_HZ = 1000.0  # every built-in campaign's rate; models without a record

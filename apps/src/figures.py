@@ -12,6 +12,7 @@ import numpy as np
 from sklearn import metrics
 
 from punctures.pipeline.evaluation import DetectionResult, SeverityResult
+from punctures.pipeline.thresholds import Rule
 
 SIM_NOTE = "simulated rig: simulator results"
 
@@ -85,7 +86,7 @@ def roc_curves(results: list[DetectionResult], out: Path, name: str) -> str:
     datasets = sorted({r.dataset for r in results})
     fig, axes = plt.subplots(1, len(datasets), figsize=(4 * len(datasets), 3.8), squeeze=False)
     for ax, ds in zip(axes[0], datasets, strict=True):
-        for r in (r for r in results if r.dataset == ds and r.rule == "deployable"):
+        for r in (r for r in results if r.dataset == ds and r.rule == Rule.DEPLOYABLE):
             if len(np.unique(r.labels)) < 2:
                 continue
             fpr, tpr, _ = metrics.roc_curve(r.labels, r.scores)

@@ -19,11 +19,11 @@ from punctures.apps import figures
 from punctures.apps.score_table import FILE_NAME as EPISODE_SCORES
 from punctures.apps.score_table import write_score_table
 from punctures.datasets.recipes import BUILTIN_RECIPES
-from punctures.pipeline.detectors import DetectorKind
 from punctures.pipeline.evaluation import DetectionResult, SeverityResult
+from punctures.pipeline.kinds import DetectorKind
 from punctures.pipeline.model_store import ModelSet
-from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, RULES
-from punctures.pipeline.training import SELECTIONS
+from punctures.pipeline.selection import SelectionMethod
+from punctures.pipeline.thresholds import Rule
 
 SIMULATED_NOTE = (
     "**Numbers measured on the simulated rig are results of the simulator, not of a real "
@@ -32,12 +32,10 @@ SIMULATED_NOTE = (
 NOT_EVALUATED = "not evaluated"
 
 # What the report looks results up by, under the names the pipeline and the recipes give.
-PAPER, DEPLOYABLE = RULES  # the two threshold rules
-# Dataset 3 is also scored by the paper's rule at the Datasets 1-2 thresh (evaluation's name)
-PAPER_AT_DEFAULT_THRESH = f"{PAPER}-{DEFAULT_PAPER_THRESH:g}"
+PAPER, DEPLOYABLE = Rule.PAPER, Rule.DEPLOYABLE
 DATASET1, DATASET2, DATASET3, _SEVERITY = BUILTIN_RECIPES
 DETECTION_DATASETS = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
-TTEST, WORKING_ONLY = SELECTIONS
+TTEST, WORKING_ONLY = SelectionMethod.TTEST, SelectionMethod.WORKING_ONLY
 
 
 def detector_key(detector: str, selection: str) -> str:
@@ -120,7 +118,7 @@ def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str,
             _acc(f(ae, DATASET2, DEPLOYABLE)),
         )
     )
-    d3_04, d3_16 = f(ae, DATASET3, PAPER_AT_DEFAULT_THRESH), f(ae, DATASET3, PAPER)
+    d3_04, d3_16 = f(ae, DATASET3, Rule.PAPER_AT_DEFAULT_THRESH), f(ae, DATASET3, PAPER)
     d3 = (
         NOT_EVALUATED
         if d3_16 is None

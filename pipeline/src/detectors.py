@@ -32,7 +32,6 @@ from __future__ import annotations
 import itertools
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from enum import StrEnum
 from pathlib import Path
 from typing import Any, ClassVar, Self, TypeVar
 
@@ -44,6 +43,7 @@ from sklearn.exceptions import NotFittedError
 from sklearn.svm import OneClassSVM
 
 from punctures.errors import InvalidInput
+from punctures.pipeline.kinds import DetectorKind, FeatureSet
 from punctures.pipeline.packed_forest import PackedForest
 from punctures.pipeline.state_files import (
     load_arrays,
@@ -55,21 +55,14 @@ from punctures.pipeline.state_files import (
 )
 
 
-class DetectorKind(StrEnum):
-    """Which detector; the value is the name in configurations, cards and model keys."""
-
-    OCSVM = "ocsvm"
-    IFOREST = "iforest"
-    AUTOENCODER = "autoencoder"
-    RESPONSE_RATIO = "response-ratio"
-
-
 class Detector(OutlierMixin, BaseEstimator, ABC):
     """fit on working episodes, score, decide; subclasses give the method."""
 
     kind: ClassVar[DetectorKind]
     # True when `offset_` is the method's own decision boundary (the paper's rule uses it)
     own_boundary: ClassVar[bool] = False
+    # the features it reads: training and evaluation choose its inputs by this
+    feature_set: ClassVar[FeatureSet] = FeatureSet.PAPER60
     # the arrays of `<stem>.state.safetensors` every detector writes, then its own
     _COMMON_STATE: ClassVar[tuple[str, ...]] = ("mean", "scale", "offset", "train_scores")
     state_arrays: ClassVar[tuple[str, ...]] = ()
@@ -454,6 +447,7 @@ class ResponseRatioDetector(Detector):
     """
 
     kind = DetectorKind.RESPONSE_RATIO
+    feature_set = FeatureSet.RESPONSE
     state_arrays = ("median", "spread")
 
     median_: np.ndarray

@@ -19,8 +19,9 @@ from sklearn import metrics
 
 from punctures.errors import InvalidInput
 from punctures.pipeline.episodes import EpisodeSet
+from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.severity import SeverityModel
-from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, batch_relative_threshold
+from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, Rule, batch_relative_threshold
 from punctures.pipeline.training import TrainConfig, TrainedDetector, feature_views, paper_features
 
 
@@ -77,7 +78,7 @@ class DetectionResult:
 
     key: str
     dataset: str
-    rule: str  # "paper" or "deployable"
+    rule: Rule
     rule_detail: str  # e.g. "0.4 x batch mean", "own boundary", "fixed 3.21"
     threshold: float  # the score at and above which an episode is called punctured
     labels: np.ndarray  # true: punctured
@@ -156,24 +157,24 @@ def evaluate_detectors(
     return out
 
 
-def _rules(t: TrainedDetector, scores: np.ndarray, thresh: float) -> list[tuple[str, str, float]]:
+def _rules(t: TrainedDetector, scores: np.ndarray, thresh: float) -> list[tuple[Rule, str, float]]:
     """(rule, description, score threshold) of each rule that applies to a detector."""
     rules = []
     if t.detector.own_boundary:
-        rules.append(("paper", "own decision boundary", t.detector.anomaly_threshold()))
-    elif t.feature_set == "paper60":
+        rules.append((Rule.PAPER, "own decision boundary", t.detector.anomaly_threshold()))
+    elif t.feature_set == FeatureSet.PAPER60:
         rules.append(
-            ("paper", f"{thresh:g} x batch mean", batch_relative_threshold(scores, thresh))
+            (Rule.PAPER, f"{thresh:g} x batch mean", batch_relative_threshold(scores, thresh))
         )
         if thresh != DEFAULT_PAPER_THRESH:  # Dataset 3: also the untuned 0.4
             rules.append(
                 (
-                    f"paper-{DEFAULT_PAPER_THRESH:g}",
+                    Rule.PAPER_AT_DEFAULT_THRESH,
                     f"{DEFAULT_PAPER_THRESH:g} x batch mean",
                     batch_relative_threshold(scores, DEFAULT_PAPER_THRESH),
                 )
             )
-    rules.append(("deployable", f"fixed {t.threshold:.4g} (training data)", float(t.threshold)))
+    rules.append((Rule.DEPLOYABLE, f"fixed {t.threshold:.4g} (training data)", float(t.threshold)))
     return rules
 
 

@@ -13,6 +13,7 @@ already kept. It never sees a punctured episode.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from scipy import stats
@@ -21,11 +22,19 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.features import FEATURE_NAMES
 
 
+class SelectionMethod(StrEnum):
+    """How features were chosen; the value is the name in configurations, cards and the
+    detector keys (`autoencoder/ttest`)."""
+
+    TTEST = "ttest"  # `ttest_ranking`, the paper's
+    WORKING_ONLY = "working-only"  # `working_only_selection`
+
+
 @dataclass(frozen=True)
 class Selection:
     """Which features (indices into FEATURE_NAMES) a model uses, chosen how."""
 
-    method: str  # "ttest" or "working-only"
+    method: SelectionMethod
     indices: tuple[int, ...]
     scores: tuple[float, ...]  # the ranking score of each kept feature
 
@@ -44,13 +53,20 @@ class Selection:
     @classmethod
     def from_dict(cls, data: dict) -> Selection:
         names = tuple(data["features"])
+        if data["method"] not in set(SelectionMethod):
+            raise InvalidInput(
+                "method",
+                f"unknown selection {data['method']!r}; known: {', '.join(SelectionMethod)}",
+            )
         unknown = [n for n in names if n not in FEATURE_NAMES]
         if unknown:
             raise InvalidInput(
                 "features", f"unknown features {unknown}: the model is from another feature set"
             )
         return cls(
-            data["method"], tuple(FEATURE_NAMES.index(n) for n in names), tuple(data["scores"])
+            SelectionMethod(data["method"]),
+            tuple(FEATURE_NAMES.index(n) for n in names),
+            tuple(data["scores"]),
         )
 
 
@@ -65,7 +81,9 @@ def ttest_ranking(features: np.ndarray, punctured: np.ndarray, k: int = 20) -> S
         t = stats.ttest_ind(features[~punctured], features[punctured], equal_var=True).statistic
     t = np.nan_to_num(np.abs(t), nan=0.0)
     order = np.argsort(-t, kind="stable")[:k]
-    return Selection("ttest", tuple(int(i) for i in order), tuple(float(t[i]) for i in order))
+    return Selection(
+        SelectionMethod.TTEST, tuple(int(i) for i in order), tuple(float(t[i]) for i in order)
+    )
 
 
 def working_only_selection(features: np.ndarray, k: int = 20, max_corr: float = 0.95) -> Selection:
@@ -85,4 +103,6 @@ def working_only_selection(features: np.ndarray, k: int = 20, max_corr: float = 
             kept.append(int(i))
         if len(kept) == k:
             break
-    return Selection("working-only", tuple(kept), tuple(float(score[i]) for i in kept))
+    return Selection(
+        SelectionMethod.WORKING_ONLY, tuple(kept), tuple(float(score[i]) for i in kept)
+    )

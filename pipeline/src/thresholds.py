@@ -15,11 +15,21 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import numpy as np
 
 # the paper's untuned multiplier (Datasets 1 and 2); a split that names none gets it
 DEFAULT_PAPER_THRESH = 0.4
-RULES = ("paper", "deployable")
+
+
+class Rule(StrEnum):
+    """A threshold rule; the value is the name in results, metrics.json and score tables."""
+
+    PAPER = "paper"
+    DEPLOYABLE = "deployable"
+    # the paper's rule at the untuned multiplier, beside a split's own (Dataset 3's 1.6)
+    PAPER_AT_DEFAULT_THRESH = f"paper-{DEFAULT_PAPER_THRESH:g}"
 
 
 def batch_relative_threshold(scores: np.ndarray, thresh: float) -> float:

@@ -3,7 +3,8 @@
 Detectors are fitted on the working episodes of the training split only. For each
 feature selection (the paper's t-test ranking and the working-only one) each detector
 on the sixty features is trained once; the response-ratio detector uses its own two
-features. The deployable threshold of every detector is the `quantile` of out-of-fold
+features (each detector class declares the features it reads, `Detector.feature_set`).
+The deployable threshold of every detector is the `quantile` of out-of-fold
 scores of the working training episodes (`folds`-fold, stratified by chamber).
 """
 
@@ -19,13 +20,19 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import Detector, DetectorKind, detector_class
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.features import FeatureConventions, extract
+from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.response import response_ratios
-from punctures.pipeline.selection import Selection, ttest_ranking, working_only_selection
+from punctures.pipeline.selection import (
+    Selection,
+    SelectionMethod,
+    ttest_ranking,
+    working_only_selection,
+)
 from punctures.pipeline.signals import Preparation, lowpass, segments
 from punctures.pipeline.thresholds import deployable_threshold
 
 PAPER_DETECTORS = (DetectorKind.OCSVM, DetectorKind.IFOREST, DetectorKind.AUTOENCODER)
-SELECTIONS = ("ttest", "working-only")
+SELECTIONS = tuple(SelectionMethod)
 
 
 @dataclass(frozen=True)
@@ -60,12 +67,12 @@ class TrainedDetector:
 
     key: str  # "autoencoder/ttest", "response-ratio"
     detector: Detector
-    feature_set: str  # "paper60" (with `selection`) or "response"
+    feature_set: FeatureSet  # PAPER60 with `selection`; the detector class's
     selection: Selection | None
     threshold: float  # the deployable rule's threshold
 
     def inputs(self, views: FeatureViews) -> np.ndarray:
-        if self.feature_set == "response":
+        if self.feature_set == FeatureSet.RESPONSE:
             return views.response
         assert self.selection is not None
         return views.paper60[:, list(self.selection.indices)]
@@ -130,20 +137,20 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
     features = views.paper60
     selections: dict[str, Selection] = {}
     for name in config.selections:
-        if name == "ttest":
+        if name == SelectionMethod.TTEST:
             selections[name] = ttest_ranking(features, train.is_punctured, config.n_features)
         else:
             selections[name] = working_only_selection(features[working], config.n_features)
     chambers = train.chamber[working]
     out: list[TrainedDetector] = []
     for name in config.detectors:
-        if name == DetectorKind.RESPONSE_RATIO:
+        if detector_class(name).feature_set == FeatureSet.RESPONSE:
             X = views.response[working]
             det, thr = _fit_with_threshold(name, X, chambers, config)
-            out.append(TrainedDetector(name, det, "response", None, thr))
+            out.append(TrainedDetector(name, det, FeatureSet.RESPONSE, None, thr))
             continue
         for sel_name, sel in selections.items():
             X = features[working][:, list(sel.indices)]
             det, thr = _fit_with_threshold(name, X, chambers, config)
-            out.append(TrainedDetector(f"{name}/{sel_name}", det, "paper60", sel, thr))
+            out.append(TrainedDetector(f"{name}/{sel_name}", det, FeatureSet.PAPER60, sel, thr))
     return out

@@ -8,6 +8,7 @@ import typer
 
 from punctures.cli.options import condition_from_options, echo_json
 from punctures.errors import InvalidInput
+from punctures.pipeline.kinds import DetectorKind
 from punctures.validate import check_output_dir
 
 
@@ -21,7 +22,7 @@ def diagnose(
     rig: str = typer.Option("sim", "--rig", help="'sim' (the simulated rig) or 'serial:PORT'."),
     models: Path = typer.Option(..., "--models", help="A models folder from `punctures train`."),
     detector: str = typer.Option(
-        "response-ratio", "--detector", help="Detector key to decide with."
+        DetectorKind.RESPONSE_RATIO.value, "--detector", help="Detector key to decide with."
     ),
     severity_source: str = typer.Option(
         "auto", "--severity-source", help="auto (pressure when the rig has it), pressure or imu."
