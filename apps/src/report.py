@@ -16,6 +16,7 @@ import numpy as np
 
 from punctures import __version__
 from punctures.apps import figures
+from punctures.apps.score_table import COLUMNS as SCORE_COLUMNS
 from punctures.apps.score_table import FILE_NAME as EPISODE_SCORES
 from punctures.apps.score_table import write_score_table
 from punctures.datasets.recipes import BUILTIN_RECIPES
@@ -36,6 +37,7 @@ PAPER, DEPLOYABLE = Rule.PAPER, Rule.DEPLOYABLE
 DATASET1, DATASET2, DATASET3, _SEVERITY = BUILTIN_RECIPES
 DETECTION_DATASETS = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
 TTEST, WORKING_ONLY = SelectionMethod.TTEST, SelectionMethod.WORKING_ONLY
+SIDE_BY_SIDE_KEYS = ("result", "paper", "paper_rule", "deployable_rule")  # metrics.json's
 
 
 def detector_key(detector: str, selection: str) -> str:
@@ -173,6 +175,11 @@ def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str,
         )
     )
     return rows
+
+
+def side_by_side_records(rows: list[tuple[str, str, str, str]]) -> list[dict[str, str]]:
+    """The side-by-side rows as metrics.json (and `punctures evaluate --json`) write them."""
+    return [dict(zip(SIDE_BY_SIDE_KEYS, row, strict=True)) for row in rows]
 
 
 def _others(ev: Evaluation, key: str, rule: str) -> str:
@@ -362,10 +369,7 @@ def _write_metrics(
         "simulated": ev.simulated,
         "datasets": ev.datasets,
         "models": ev.models.dataset,
-        "side_by_side": [
-            dict(zip(("result", "paper", "paper_rule", "deployable_rule"), r, strict=True))
-            for r in side_by_side(ev)
-        ],
+        "side_by_side": side_by_side_records(side_by_side(ev)),
         "detection": [r.summary() for r in ev.detection],
         "severity": severity_summary,
         "figures": [f"figures/{n}" for n in names],
@@ -377,17 +381,7 @@ def write_episode_scores(ev: Evaluation, path: Path) -> None:
     """One row per (episode, detector, rule): score, threshold, decision, label; and the
     severity test episodes (alpha label and prediction) in the metadata. The viewer reads
     this to show each episode's error against its threshold (`score_table`)."""
-    rows: dict[str, list[Any]] = {
-        "dataset": [],
-        "episode_id": [],
-        "chamber": [],
-        "detector": [],
-        "rule": [],
-        "score": [],
-        "threshold": [],
-        "predicted_punctured": [],
-        "is_punctured": [],
-    }
+    rows: dict[str, list[Any]] = {column: [] for column in SCORE_COLUMNS}
     for r in ev.detection:
         n = len(r.scores)
         rows["dataset"] += [r.dataset] * n

@@ -75,7 +75,7 @@ def evaluate(
 ) -> None:
     """Evaluate trained models and write the report beside the paper's numbers."""
     from punctures.apps import workflow
-    from punctures.apps.report import side_by_side, write_report
+    from punctures.apps.report import side_by_side, side_by_side_records, write_report
     from punctures.pipeline.evaluation import EvaluationTarget
     from punctures.pipeline.model_store import load_models
 
@@ -86,12 +86,7 @@ def evaluate(
     path = write_report(evaluation, report)
     rows = side_by_side(evaluation)
     if json:
-        echo_json(
-            [
-                dict(zip(("result", "paper", "paper_rule", "deployable_rule"), r, strict=True))
-                for r in rows
-            ]
-        )
+        echo_json(side_by_side_records(rows))
         return
     print_table(rows, evaluation.simulated)
     typer.echo(f"report: {path}")
