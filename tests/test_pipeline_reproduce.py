@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pickle
 import subprocess
@@ -14,7 +15,10 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from punctures.apps.report import EPISODE_SCORES
+from punctures.apps import workflow
+from punctures.apps.report import EPISODE_SCORES, side_by_side, side_by_side_records, write_report
+from punctures.datasets.build import build_dataset
+from punctures.datasets.recipes import Requirements, load_recipe
 from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.model_store import load_models
 
@@ -215,6 +219,36 @@ def test_evaluate_cli_takes_the_paper_multiplier_with_the_split(quick, tmp_path)
             ),
             needle,
         )
+
+
+def test_a_renamed_build_of_the_dataset1_recipe_fills_the_dataset1_rows(quick, tmp_path):
+    """The report finds the paper's Dataset 1 by the recipe its catalog entry was built
+    from, not by the dataset's name: the same recordings built from the dataset1 recipe as
+    `mine` give the Dataset 1 rows and figures the reproduce run gave `dataset1`."""
+    recipe = dataclasses.replace(load_recipe("dataset1"), require=Requirements(min_episodes=1))
+    catalog = tmp_path / "catalog.yaml"
+    build_dataset(recipe, [quick / "recordings" / "paper-dataset1"], "1.0.0", catalog, name="mine")
+    models = load_models(quick / "models")
+    evaluation = workflow.evaluate(models, ["mine@1.0.0"], catalog, progress=None)
+    assert {r.dataset for r in evaluation.detection} == {"mine"}
+    rows = {r["result"]: r for r in side_by_side_records(side_by_side(evaluation))}
+    reproduced = json.loads((quick / "report" / "metrics.json").read_text())["side_by_side"]
+    for row in reproduced:
+        if "Dataset 1" in row["result"] or row["result"].endswith(("SVM", "learners)")):
+            assert row["result"] in rows
+    d1_rows = [r for r in reproduced if "Dataset 1" in r["result"]]
+    assert len(d1_rows) == 4
+    for row in d1_rows:  # the Datasets 2 and 3 parts of the OCSVM / IF rows are absent here
+        mine = rows[row["result"]]
+        assert "not evaluated" not in mine["paper_rule"] + mine["deployable_rule"]
+        assert row["paper_rule"].startswith(mine["paper_rule"])
+        assert row["deployable_rule"].startswith(mine["deployable_rule"])
+    ratio = rows["response ratio (ours, beyond the paper)"]["deployable_rule"]
+    assert ratio.startswith("Dataset 1: ")
+    write_report(evaluation, tmp_path / "report")
+    figures = json.loads((tmp_path / "report" / "metrics.json").read_text())["figures"]
+    for needed in ("accuracy_per_chamber_dataset1.png", "reconstruction_errors_dataset1.png"):
+        assert f"figures/{needed}" in figures
 
 
 def _one_error_line(result: subprocess.CompletedProcess[str], needle: str) -> None:

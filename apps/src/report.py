@@ -32,10 +32,12 @@ SIMULATED_NOTE = (
 )
 NOT_EVALUATED = "not evaluated"
 
-# What the report looks results up by, under the names the pipeline and the recipes give.
+# The paper's datasets are found by the recipe their catalog entry was built from (the
+# built-in recipes), never by the dataset's name: `--name mine` of the dataset1 recipe
+# fills the Dataset 1 rows.
 PAPER, DEPLOYABLE = Rule.PAPER, Rule.DEPLOYABLE
 DATASET1, DATASET2, DATASET3, _SEVERITY = BUILTIN_RECIPES
-DETECTION_DATASETS = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
+DETECTION_RECIPES = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
 TTEST, WORKING_ONLY = SelectionMethod.TTEST, SelectionMethod.WORKING_ONLY
 SIDE_BY_SIDE_KEYS = ("result", "paper", "paper_rule", "deployable_rule")  # metrics.json's
 
@@ -52,15 +54,27 @@ class Evaluation:
     models: ModelSet
     detection: list[DetectionResult]
     severity: SeverityResult | None = None
-    datasets: dict[str, str] = field(default_factory=dict)  # role -> name@version:split
+    datasets: dict[str, str] = field(default_factory=dict)  # name -> name@version:split
     simulated: bool = True
     caveat: str = ""  # said under the title, e.g. that a quick run is a smoke test
+    # dataset name -> the name of the recipe its catalog entry was built from
+    recipes: dict[str, str] = field(default_factory=dict)
 
     def find(self, key: str, dataset: str, rule: str) -> DetectionResult | None:
         for r in self.detection:
             if r.key == key and r.dataset == dataset and r.rule == rule:
                 return r
         return None
+
+    def built_from(self, recipe: str) -> str | None:
+        """The first evaluated detection dataset built from `recipe`, else None."""
+        detected = {r.dataset for r in self.detection}
+        return next((d for d, r in self.recipes.items() if r == recipe and d in detected), None)
+
+    def find_by_recipe(self, key: str, recipe: str, rule: str) -> DetectionResult | None:
+        """`find` on the dataset built from `recipe` (the paper's datasets are recipes)."""
+        dataset = self.built_from(recipe)
+        return None if dataset is None else self.find(key, dataset, rule)
 
 
 def _pct(x: float) -> str:
@@ -87,7 +101,7 @@ def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str,
         detector_key(DetectorKind.OCSVM, selection),
         detector_key(DetectorKind.IFOREST, selection),
     )
-    f = ev.find
+    f = ev.find_by_recipe
     rows = [
         (
             "autoencoder, Dataset 1, thresh 0.4",
@@ -155,8 +169,8 @@ def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str,
     rows.append(("severity perceptron (tanh)", "MSE 0.0015", mse, "(no threshold)"))
     ours = "; ".join(
         f"Dataset {n}: {_pct(r.accuracy)}"
-        for n, dataset in DETECTION_DATASETS.items()
-        if (r := f(DetectorKind.RESPONSE_RATIO, dataset, DEPLOYABLE)) is not None
+        for n, recipe in DETECTION_RECIPES.items()
+        if (r := f(DetectorKind.RESPONSE_RATIO, recipe, DEPLOYABLE)) is not None
     )
     rows.append(
         (
@@ -187,7 +201,7 @@ def _others(ev: Evaluation, key: str, rule: str) -> str:
     others = "; ".join(
         f"Dataset {n}: {_pct(r.accuracy)}"
         for n in (2, 3)
-        if (r := ev.find(key, DETECTION_DATASETS[n], rule)) is not None
+        if (r := ev.find_by_recipe(key, DETECTION_RECIPES[n], rule)) is not None
     )
     return f"; {others}" if others else ""
 
@@ -310,30 +324,31 @@ def _selections(ev: Evaluation) -> list[str]:
 def _detection_figures(ev: Evaluation, figs: Path) -> list[str]:
     """The detection figures that have results, written into `figs`; their file names."""
     names: list[str] = []
-    by = {(r.key, r.dataset, r.rule): r for r in ev.detection}
     ae = detector_key(DetectorKind.AUTOENCODER, TTEST)
-    confusion = [by[k] for k in ((ae, d, PAPER) for d in DETECTION_DATASETS.values()) if k in by]
+
+    def per_paper_dataset(key: str, rule: Rule) -> list[DetectionResult]:
+        found = (ev.find_by_recipe(key, recipe, rule) for recipe in DETECTION_RECIPES.values())
+        return [r for r in found if r is not None]
+
+    confusion = per_paper_dataset(ae, PAPER)
     if confusion:
         names.append(
             figures.confusion_matrices(confusion, figs, "confusion_autoencoder_paper_rule.png")
         )
-    confusion = [
-        by[k]
-        for k in ((DetectorKind.RESPONSE_RATIO, d, DEPLOYABLE) for d in DETECTION_DATASETS.values())
-        if k in by
-    ]
+    confusion = per_paper_dataset(DetectorKind.RESPONSE_RATIO, DEPLOYABLE)
     if confusion:
         names.append(figures.confusion_matrices(confusion, figs, "confusion_response_ratio.png"))
+    dataset1 = ev.built_from(DATASET1)
     d1 = [
         r
         for r in ev.detection
-        if r.dataset == DATASET1
+        if r.dataset == dataset1
         and r.rule == DEPLOYABLE
         and r.key.partition("/")[2] != WORKING_ONLY
     ]
     if d1:
         names.append(figures.accuracy_per_chamber(d1, figs, "accuracy_per_chamber_dataset1.png"))
-    ae_d1 = by.get((ae, DATASET1, DEPLOYABLE))
+    ae_d1 = ev.find_by_recipe(ae, DATASET1, DEPLOYABLE)
     if ae_d1 is not None:
         names.append(figures.score_distributions(ae_d1, figs, "reconstruction_errors_dataset1.png"))
     if ev.detection:

@@ -94,6 +94,7 @@ def evaluate(
     thresh: dict[str, float] = {}
     severity = None
     names: dict[str, str] = {}
+    recipes: dict[str, str] = {}  # what the report finds the paper's datasets by
     simulated_data = False
     for target in targets:
         if isinstance(target, str):
@@ -101,6 +102,8 @@ def evaluate(
         ref = target.ref
         episodes, entry = open_split(ref, catalog)
         names[entry.name] = episodes.name
+        if isinstance(recipe_name := entry.recipe.get("name"), str):
+            recipes[entry.name] = recipe_name
         kinds = episodes.extra.get("rig_kind")  # unknown provenance counts as simulated
         simulated_data |= kinds is None or bool(np.any(kinds == "sim"))
         if _is_severity_set(episodes):
@@ -121,5 +124,10 @@ def evaluate(
     _say(progress, f"detectors on {', '.join(detection) or 'nothing'}")
     results = evaluate_detectors(models.detectors, detection, models.config, thresh)
     return Evaluation(
-        models, results, severity, names, simulated_data if simulated is None else simulated
+        models,
+        results,
+        severity,
+        names,
+        simulated_data if simulated is None else simulated,
+        recipes=recipes,
     )
