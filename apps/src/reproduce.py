@@ -5,8 +5,9 @@
 2. build the four built-in recipes into the catalog `DIR/catalog.yaml` as version 1.0.0;
 3. train the detectors on Dataset 1's training split and the severity model on the
    severity set's, into `DIR/models/`;
-4. evaluate on the test splits, with the paper's threshold multipliers (`RECIPES`),
-   and write `DIR/report/` (report.md, metrics.json, figures).
+4. evaluate on the test splits, each with the paper's threshold multiplier its recipe
+   carries (`parameters.paper_thresh`), and write `DIR/report/` (report.md,
+   metrics.json, figures).
 
 Rerunning into the same DIR reuses what is complete (recordings resume, identical
 dataset builds are recognised). `quick` scales every plan to a tenth (at least one
@@ -32,14 +33,9 @@ from punctures.recorder.plans import Plan, load_plan
 from punctures.recorder.runner import record_campaign
 
 PLANS = ("paper-dataset1", "paper-dataset2", "paper-dataset3", "paper-severity")
-# the built-in recipes built from the plans, each with the paper's `thresh` for its test
-# split (the paper's evaluation set-up); the severity set has no batch rule
-RECIPES: dict[str, float | None] = {
-    "dataset1": 0.4,
-    "dataset2": 0.4,
-    "dataset3": 1.6,
-    "severity": None,
-}
+# the built-in recipes built from the plans, in the plans' order; each detection recipe
+# carries the paper's `thresh` for its test split (`parameters.paper_thresh`)
+RECIPES = ("dataset1", "dataset2", "dataset3", "severity")
 # what a reproduce folder holds: rerunning into one reuses it, anything else is refused
 _OWN = {"recordings", "catalog.yaml", "catalog.yaml.lock", "models", "report", *RECIPES}
 VERSION = "1.0.0"
@@ -115,7 +111,7 @@ def reproduce(
     times["train"] = time.perf_counter() - start
 
     start = time.perf_counter()
-    targets = [EvaluationTarget(f"{r}@{VERSION}", thresh) for r, thresh in RECIPES.items()]
+    targets = [EvaluationTarget(f"{r}@{VERSION}") for r in RECIPES]
     evaluation = workflow.evaluate(models, targets, catalog, progress=progress)
     if quick:
         evaluation.caveat = (
