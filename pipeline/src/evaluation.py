@@ -2,9 +2,10 @@
 
 What to evaluate on is an `EvaluationTarget`: a split reference and, for the paper's
 batch-relative rule, its multiplier `thresh`. The multiplier is part of the evaluation
-set-up, given with the split (`reproduce` declares the paper's; `punctures evaluate
---on dataset3@1.0.0=1.6`) or taken from the dataset's recipe (`parameters.paper_thresh`),
-else the paper's untuned 0.4; never guessed from a dataset's name.
+set-up, given with the split (`punctures evaluate --on dataset3@1.0.0=1.6`) or taken
+from the dataset's recipe (`parameters.paper_thresh`: the built-in recipes carry the
+paper's, which `reproduce` uses), else the paper's untuned 0.4; never guessed from a
+dataset's name.
 """
 
 from __future__ import annotations
