@@ -25,6 +25,7 @@ from punctures.pipeline.kinds import DetectorKind
 from punctures.pipeline.model_store import ModelSet
 from punctures.pipeline.selection import SelectionMethod
 from punctures.pipeline.thresholds import Rule
+from punctures.pipeline.training import detector_key
 
 SIMULATED_NOTE = (
     "**Numbers measured on the simulated rig are results of the simulator, not of a real "
@@ -40,11 +41,6 @@ DATASET1, DATASET2, DATASET3, _SEVERITY = BUILTIN_RECIPES
 DETECTION_RECIPES = {1: DATASET1, 2: DATASET2, 3: DATASET3}  # the paper's numbering
 TTEST, WORKING_ONLY = SelectionMethod.TTEST, SelectionMethod.WORKING_ONLY
 SIDE_BY_SIDE_KEYS = ("result", "paper", "paper_rule", "deployable_rule")  # metrics.json's
-
-
-def detector_key(detector: str, selection: str) -> str:
-    """A paper detector's key on the features of one selection, as training names it."""
-    return f"{detector}/{selection}"
 
 
 @dataclass

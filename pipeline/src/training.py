@@ -35,6 +35,12 @@ PAPER_DETECTORS = (DetectorKind.OCSVM, DetectorKind.IFOREST, DetectorKind.AUTOEN
 SELECTIONS = tuple(SelectionMethod)
 
 
+def detector_key(detector: str, selection: str) -> str:
+    """The key of a detector trained on the features of one selection: `autoencoder/ttest`
+    (a detector on its own features, as the response ratio, is keyed by its kind alone)."""
+    return f"{detector}/{selection}"
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything that shapes the trained models; recorded in their cards."""
@@ -152,5 +158,6 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
         for sel_name, sel in selections.items():
             X = features[working][:, list(sel.indices)]
             det, thr = _fit_with_threshold(name, X, chambers, config)
-            out.append(TrainedDetector(f"{name}/{sel_name}", det, FeatureSet.PAPER60, sel, thr))
+            key = detector_key(name, sel_name)
+            out.append(TrainedDetector(key, det, FeatureSet.PAPER60, sel, thr))
     return out
