@@ -25,6 +25,7 @@ __all__ = [
     "Detector",
     "DetectorKind",
     "EpisodeSet",
+    "FeatureSet",
     "ModelSet",
     "Selection",
     "SeverityModel",
@@ -45,10 +46,11 @@ __all__ = [
 
 if TYPE_CHECKING:
     from punctures.pipeline.data import open_split
-    from punctures.pipeline.detectors import Detector, DetectorKind, detector_class
+    from punctures.pipeline.detectors import Detector, detector_class
     from punctures.pipeline.episodes import EpisodeSet, from_split, from_streams
     from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
     from punctures.pipeline.features import extract
+    from punctures.pipeline.kinds import DetectorKind, FeatureSet
     from punctures.pipeline.model_store import ModelSet, load_models, save_models
     from punctures.pipeline.selection import Selection, ttest_ranking, working_only_selection
     from punctures.pipeline.severity import SeverityModel
@@ -57,7 +59,8 @@ else:
     __getattr__, __dir__ = lazy_exports(
         __name__,
         {
-            "detectors": ["Detector", "DetectorKind", "detector_class"],
+            "detectors": ["Detector", "detector_class"],
+            "kinds": ["DetectorKind", "FeatureSet"],
             "data": ["open_split"],
             "episodes": ["EpisodeSet", "from_split", "from_streams"],
             "evaluation": ["evaluate_detectors", "evaluate_severity"],
