@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
-from recorder_helpers import cli_output
+from recorder_helpers import build_args, cli_output
 
 from punctures.recorder.conditions import Condition
 from punctures.recorder.plans import load_plan
@@ -100,18 +100,6 @@ def built(recordings: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     sources = {"dataset1": recordings, "dataset2": recordings / "paper-dataset2",
                "dataset3": recordings / "paper-dataset3", "severity": recordings / "paper-severity"}  # fmt: skip
     for recipe, src in sources.items():
-        code, _, err = cli_output(
-            [
-                "datasets",
-                "build",
-                recipe,
-                "--from",
-                str(src),
-                "--version",
-                "1.0.0",
-                "--catalog",
-                str(cat),
-            ]
-        )
+        code, _, err = cli_output(build_args(recipe, src, cat))
         assert code == 0, err
     return cat

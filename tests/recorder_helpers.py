@@ -61,6 +61,24 @@ def cli_output(args: list[str]) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
+def build_args(
+    recipe: str | Path,
+    source: str | Path,
+    catalog: str | Path,
+    version: str = "1.0.0",
+    *,
+    name: str | None = None,
+    as_json: bool = False,
+) -> list[str]:
+    """The arguments of `punctures datasets build RECIPE --from SOURCE --version VERSION
+    --catalog CATALOG [--name NAME] [--json]`."""
+    args = ["datasets", "build", str(recipe)]
+    if name is not None:
+        args += ["--name", name]
+    args += ["--from", str(source), "--version", version, "--catalog", str(catalog)]
+    return args + (["--json"] if as_json else [])
+
+
 def rerun_binary() -> str:
     exe = Path(sys.executable).parent / "rerun"
     return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")

@@ -14,7 +14,7 @@ from pathlib import Path
 import duckdb
 import pyarrow.parquet as pq
 import pytest
-from recorder_helpers import cli_output
+from recorder_helpers import build_args, cli_output
 
 from punctures.datasets.catalog import load_catalog
 
@@ -88,54 +88,18 @@ def test_rebuild_gives_identical_bytes_and_is_accepted(
     built: Path, recordings: Path, tmp_path: Path
 ) -> None:
     other = tmp_path / "other" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset2",
-            "--from",
-            str(recordings / "paper-dataset2"),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(other),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset2", str(recordings / "paper-dataset2"), other))
     assert code == 0, err
     assert (
         _split(other, "dataset2", "test").read_bytes()
         == _split(built, "dataset2", "test").read_bytes()
     )
     before = other.read_bytes()
-    code, out, _ = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset2",
-            "--from",
-            str(recordings / "paper-dataset2"),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(other),
-        ]
-    )
+    code, out, _ = cli_output(build_args("dataset2", str(recordings / "paper-dataset2"), other))
     assert code == 0 and "identical" in out
     assert other.read_bytes() == before
     # a seeded, stratified 70/30 split comes out the same: same rows in each split, same bytes
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "severity",
-            "--from",
-            str(recordings / "paper-severity"),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(other),
-        ]
-    )
+    code, _, err = cli_output(build_args("severity", str(recordings / "paper-severity"), other))
     assert code == 0, err
     for split in ("train", "test"):
         mine, theirs = _split(other, "severity", split), _split(built, "severity", split)

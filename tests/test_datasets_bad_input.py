@@ -13,7 +13,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from recorder_helpers import cli_output, inside_a_chunk
+from recorder_helpers import build_args, cli_output, inside_a_chunk
 
 from punctures.datasets.catalog import load_catalog
 
@@ -42,19 +42,7 @@ def test_truncated_recording_reports_left_out_and_fails_the_built_in_recipe(
     session = camp / "session-0001.mcap"
     os.truncate(session, session.stat().st_size * 2 // 3)
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset2",
-            "--from",
-            str(camp),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset2", camp, cat))
     assert code == 1
     assert "needs at least 99 episodes" in err and "left out" in err
     assert not cat.exists()
@@ -63,20 +51,7 @@ def test_truncated_recording_reports_left_out_and_fails_the_built_in_recipe(
     recipe.write_text(
         "name: small\nselect: {chambers: [4]}\nsplits: {ratios: {test: 1.0}}\nrequire: {min_episodes: 10}\n"
     )
-    code, out, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(recipe),
-            "--from",
-            str(camp),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-            "--json",
-        ]
-    )
+    code, out, err = cli_output(build_args(recipe, camp, cat, as_json=True))
     assert code == 0, err
     result = json.loads(out)
     assert 10 <= result["rows"] < 99
@@ -96,19 +71,7 @@ def test_corrupt_chunk_is_reported(recordings: Path, tmp_path: Path) -> None:
         data[at + k] ^= 0xFF
     session.write_bytes(bytes(data))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset3",
-            "--from",
-            str(camp),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset3", camp, cat))
     assert code == 1 and "needs at least" in err
     assert "chunk at byte" in err
     assert "Traceback" not in err and not cat.exists()
@@ -132,19 +95,7 @@ def test_recording_without_labels_is_refused(tmp_path: Path) -> None:
     w.write_chunk(rec.tobytes(), t, np.full(100, cid), np.arange(100) * rec.shape[1])
     w.close()
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset1",
-            "--from",
-            str(camp),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset1", camp, cat))
     assert code == 2
     assert "no labelled episodes" in err and "carries no labels" in err
     assert len(err.strip().splitlines()) == 1 or err.count("error:") == 1
@@ -154,78 +105,16 @@ def test_unknown_recipe_field_and_bad_names(recordings: Path, tmp_path: Path) ->
     recipe = tmp_path / "r.yaml"
     recipe.write_text("name: r\nselect: {chamberz: [1]}\n")
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(recipe),
-            "--from",
-            str(recordings),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args(recipe, recordings, cat))
     assert code == 2 and "chamberz: unknown field; known fields: protocols, chambers" in err
     recipe.write_text("name: r\nwindwo: {}\n")
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(recipe),
-            "--from",
-            str(recordings),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args(recipe, recordings, cat))
     assert code == 2 and "windwo: unknown field" in err
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset2",
-            "--from",
-            str(recordings),
-            "--version",
-            "1.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset2", recordings, cat, version="1.0"))
     assert code == 2 and "semantic version" in err
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset2",
-            "--name",
-            "../evil",
-            "--from",
-            str(recordings),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset2", recordings, cat, name="../evil"))
     assert code == 2 and "not a dataset name" in err
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "nosuch",
-            "--from",
-            str(recordings),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("nosuch", recordings, cat))
     assert code == 2 and "neither a built-in recipe" in err
     assert not cat.exists()
 
@@ -233,41 +122,14 @@ def test_unknown_recipe_field_and_bad_names(recordings: Path, tmp_path: Path) ->
 def test_existing_version_with_other_content_is_refused(recordings: Path, tmp_path: Path) -> None:
     cat = tmp_path / "cat" / "catalog.yaml"
     src = str(recordings / "paper-dataset2")
-    assert (
-        cli_output(
-            [
-                "datasets",
-                "build",
-                "dataset2",
-                "--from",
-                src,
-                "--version",
-                "1.0.0",
-                "--catalog",
-                str(cat),
-            ]
-        )[0]
-        == 0
-    )
+    assert cli_output(build_args("dataset2", src, cat))[0] == 0
     before = _snapshot(cat.parent)
     changed = tmp_path / "d2.yaml"
     changed.write_text(
         "name: dataset2\nselect: {chambers: [4], other_failed: [3, 5]}\n"
         "window: {length_ms: 900}\nsplits: {ratios: {test: 1.0}}\n"
     )
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(changed),
-            "--from",
-            src,
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args(changed, src, cat))
     assert code == 2
     assert (
         "dataset2@1.0.0" in err
@@ -276,19 +138,7 @@ def test_existing_version_with_other_content_is_refused(recordings: Path, tmp_pa
         and "1.0.1" in err
     )
     assert _snapshot(cat.parent) == before
-    code, _, _ = cli_output(
-        [
-            "datasets",
-            "build",
-            str(changed),
-            "--from",
-            src,
-            "--version",
-            "1.0.1",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, _ = cli_output(build_args(changed, src, cat, version="1.0.1"))
     assert code == 0
     assert [e.ref for e in load_catalog(cat).entries] == ["dataset2@1.0.0", "dataset2@1.0.1"]
 
@@ -302,19 +152,7 @@ def test_catalog_path_escaping_its_root_is_refused(built: Path, tmp_path: Path) 
         code, _, err = cli_output(["datasets", *args, "--catalog", str(cat)])
         assert code == 1, args
         assert "points outside the catalog folder" in err
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            "dataset2",
-            "--from",
-            str(tmp_path),
-            "--version",
-            "9.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args("dataset2", tmp_path, cat, version="9.0.0"))
     assert code == 1 and cat.read_text() == text
     cat.write_text(
         built.read_text().replace("path: dataset2/1.0.0/test.parquet", "path: /etc/passwd")

@@ -14,7 +14,7 @@ from pathlib import Path
 import duckdb
 import numpy as np
 import pytest
-from recorder_helpers import cli_output
+from recorder_helpers import build_args, cli_output
 
 RATE_A, RATE_B = 1000, 500
 
@@ -110,19 +110,7 @@ def test_layout_a_one_file_per_episode(tmp_path: Path) -> None:
     recipe = tmp_path / "a.yaml"
     recipe.write_text(RECIPE.format(name="lab-a"))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(recipe),
-            "--from",
-            str(tmp_path / "rec"),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args(recipe, str(tmp_path / "rec"), cat))
     assert code == 0, err
     split = cat.parent / "lab-a" / "1.0.0" / "test.parquet"
     rows = duckdb.sql(
@@ -151,19 +139,7 @@ def test_layout_b_episodes_in_one_file_and_valve_columns(tmp_path: Path) -> None
     recipe = tmp_path / "b.yaml"
     recipe.write_text(RECIPE.format(name="lab-b"))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(recipe),
-            "--from",
-            str(tmp_path / "rec"),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args(recipe, str(tmp_path / "rec"), cat))
     assert code == 0, err
     split = cat.parent / "lab-b" / "1.0.0" / "test.parquet"
     rows = duckdb.sql(
@@ -203,19 +179,7 @@ def test_mixed_sample_rates_are_refused(tmp_path: Path) -> None:
     recipe = tmp_path / "m.yaml"
     recipe.write_text(RECIPE.format(name="mixed"))
     cat = tmp_path / "cat" / "catalog.yaml"
-    code, _, err = cli_output(
-        [
-            "datasets",
-            "build",
-            str(recipe),
-            "--from",
-            str(tmp_path / "rec"),
-            "--version",
-            "1.0.0",
-            "--catalog",
-            str(cat),
-        ]
-    )
+    code, _, err = cli_output(build_args(recipe, str(tmp_path / "rec"), cat))
     assert code == 2
     assert "mixed IMU sample rates" in err and "500 Hz" in err and "1000 Hz" in err
     assert not cat.exists()
