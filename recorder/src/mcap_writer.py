@@ -163,16 +163,11 @@ class MessageBatch:
         return buf.tobytes(), times[order], bounds, channels[order]
 
 
-def channel_counts(channels: np.ndarray) -> dict[int, int]:
-    """Messages per channel id (a chunk's, for the Statistics record)."""
-    ids, n = np.unique(channels, return_counts=True)
-    return {int(i): int(k) for i, k in zip(ids, n, strict=True)}
-
-
 def message_indexes(
     log_times: np.ndarray, channels: np.ndarray, offsets: np.ndarray
-) -> tuple[bytes, dict[int, int]]:
-    """The Message Index records of one chunk and where each starts among them.
+) -> tuple[bytes, dict[int, int], dict[int, int]]:
+    """The Message Index records of one chunk, where each starts among them, and the
+    chunk's messages per channel id (for the Statistics record).
 
     One record per channel present, in channel id order: the channel's (log time,
     offset) pairs in chunk order, offsets into the chunk's uncompressed records (the
@@ -188,13 +183,15 @@ def message_indexes(
     ids, first, counts = np.unique(channels[order], return_index=True, return_counts=True)
     parts: list[bytes] = []
     where: dict[int, int] = {}
+    per_channel: dict[int, int] = {}
     at = 0
     for cid, i, k in zip(ids.tolist(), first.tolist(), counts.tolist(), strict=True):
         head = struct.pack("<BQHI", fmt.OP_MESSAGE_INDEX, 2 + 4 + 16 * k, cid, 16 * k)
         where[cid] = at
+        per_channel[cid] = k
         parts += (head, pairs[i : i + k].tobytes())
         at += len(head) + 16 * k
-    return b"".join(parts), where
+    return b"".join(parts), where, per_channel
 
 
 class McapWriter:
@@ -335,7 +332,7 @@ class McapWriter:
             + struct.pack("<Q", len(data))
         )
         rec = struct.pack("<BQ", fmt.OP_CHUNK, len(body) + len(data)) + body + data
-        indexes, index_offsets = message_indexes(log_times, channels, offsets)
+        indexes, index_offsets, counts = message_indexes(log_times, channels, offsets)
         offset = self._write(rec + indexes)
         entries = b"".join(
             struct.pack("<HQ", cid, offset + len(rec) + at) for cid, at in index_offsets.items()
@@ -344,7 +341,7 @@ class McapWriter:
             _Index(
                 offset,
                 len(rec),
-                counts=channel_counts(channels),
+                counts=counts,
                 start=start,
                 end=end,
                 body=struct.pack("<QQ", start, end)
