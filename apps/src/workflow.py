@@ -14,7 +14,7 @@ import numpy as np
 
 from punctures.apps.report import Evaluation
 from punctures.errors import InvalidInput
-from punctures.pipeline.data import open_split
+from punctures.pipeline.data import open_episodes
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.evaluation import (
     EvaluationTarget,
@@ -45,8 +45,8 @@ def train(
     """Train detectors on `NAME@VERSION`'s training split (working episodes only) and,
     with `severity_ref`, the severity model on that dataset's training split."""
     config = config or TrainConfig()
-    train_set, entry = open_split(detection_ref, catalog, default_split="train")
-    sev = open_split(severity_ref, catalog, default_split="train") if severity_ref else None
+    train_set, entry = open_episodes(detection_ref, catalog, default_split="train")
+    sev = open_episodes(severity_ref, catalog, default_split="train") if severity_ref else None
     _say(
         progress,
         f"training detectors on {train_set.name}: {len(train_set)} episodes, {int((~train_set.is_punctured).sum())} working",
@@ -100,7 +100,7 @@ def evaluate(
         if isinstance(target, str):
             target = EvaluationTarget.parse(target)
         ref = target.ref
-        episodes, entry = open_split(ref, catalog)
+        episodes, entry = open_episodes(ref, catalog)
         names[entry.name] = episodes.name
         if isinstance(recipe_name := entry.recipe.get("name"), str):
             recipes[entry.name] = recipe_name

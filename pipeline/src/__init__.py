@@ -1,6 +1,6 @@
 """The learning core (paper, sections III-D to IV-B): features, detectors, severity, evaluation.
 
-Episodes: `open_split` reads a catalogued split (`NAME@VERSION[:split]`) as an
+Episodes: `open_episodes` reads a catalogued split (`NAME@VERSION[:split]`) as an
 `EpisodeSet`; `from_split` and `from_streams` make one from split columns or from a
 rig's streams. Then: `extract` computes the sixty features; `ttest_ranking` and
 `working_only_selection` choose the ones a model uses (`Selection`); `Detector` is the
@@ -37,7 +37,7 @@ __all__ = [
     "from_split",
     "from_streams",
     "load_models",
-    "open_split",
+    "open_episodes",
     "save_models",
     "train_detectors",
     "ttest_ranking",
@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from punctures.pipeline.data import open_split
+    from punctures.pipeline.data import open_episodes
     from punctures.pipeline.detectors import Detector, detector_class
     from punctures.pipeline.episodes import EpisodeSet, from_split, from_streams
     from punctures.pipeline.evaluation import evaluate_detectors, evaluate_severity
@@ -61,7 +61,7 @@ else:
         {
             "detectors": ["Detector", "detector_class"],
             "kinds": ["DetectorKind", "FeatureSet"],
-            "data": ["open_split"],
+            "data": ["open_episodes"],
             "episodes": ["EpisodeSet", "from_split", "from_streams"],
             "evaluation": ["evaluate_detectors", "evaluate_severity"],
             "features": ["extract"],

@@ -13,7 +13,7 @@ from punctures.datasets.catalog import DatasetEntry
 from punctures.pipeline.episodes import EpisodeSet, from_split
 
 
-def open_split(
+def open_episodes(
     ref: str, catalog_path: Path | None = None, default_split: str = "test"
 ) -> tuple[EpisodeSet, DatasetEntry]:
     """Read one split of a catalogued dataset version, refusing one whose bytes changed."""
