@@ -164,6 +164,33 @@ def test_a_detector_reads_the_feature_set_its_class_declares(monkeypatch):
     assert autoencoder_rules == [Rule.DEPLOYABLE]  # the batch rule is for the sixty features
 
 
+def test_training_without_a_deployable_threshold_keeps_the_paper_rule(tmp_path):
+    """`deployable=False` skips the out-of-fold fits: the same detectors and paper-rule
+    results as a full training, no deployable result, and nothing a diagnosis or a
+    models folder could use."""
+    from punctures.errors import InvalidInput
+    from punctures.pipeline.model_store import ModelSet, save_models
+
+    episodes = _small_localisation_set()
+    kinds = (DetectorKind.OCSVM, DetectorKind.IFOREST)
+    full = train_detectors(episodes, TrainConfig(detectors=kinds, folds=3))
+    light_config = TrainConfig(detectors=kinds, folds=3, deployable=False)
+    light = train_detectors(episodes, light_config)
+    assert [t.key for t in light] == [t.key for t in full]
+    assert all(t.threshold is None for t in light) and all(t.threshold for t in full)
+    paper = evaluate_detectors(full, {"d": episodes}, light_config)
+    without = evaluate_detectors(light, {"d": episodes}, light_config)
+    assert {r.rule for r in without} == {Rule.PAPER}
+    for a, b in zip([r for r in paper if r.rule == Rule.PAPER], without, strict=True):
+        assert a.key == b.key and np.array_equal(a.scores, b.scores)
+        assert np.array_equal(a.predicted, b.predicted)
+    with pytest.raises(InvalidInput, match="deployable threshold"):
+        save_models(ModelSet(light_config, light, None, {}), tmp_path / "models")
+    assert not (tmp_path / "models").exists()
+    with pytest.raises(InvalidInput, match="deployable"):
+        TrainConfig(deployable="no")  # type: ignore[arg-type]
+
+
 def test_severity_labels_and_perceptron():
     diameters = (0.0, 0.51, 1.06, 2.0)
     requests = [

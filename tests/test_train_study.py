@@ -94,6 +94,7 @@ BAD_CONFIGS = [
     ("configs:\n  a: {detectors: [svm]}\n", ["svm"]),
     ("configs:\n  a: {folds: 1}\n", ["folds"]),
     ("configs:\n  a: {quantile: 1.5}\n", ["quantile"]),
+    ("configs:\n  a: {deployable: false}\n", ["configs.a.deployable", "deployable threshold"]),
     ("configs:\n  a: {preparation: {cutoff: 3}}\n", ["configs.a.preparation.cutoff"]),
     ("configs:\n  A/b: {}\n", ["'A/b'", "configuration name"]),
     ("a: {}\n", ["configs:"]),

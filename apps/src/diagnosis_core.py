@@ -13,7 +13,7 @@ import numpy as np
 
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.model_store import ModelSet
-from punctures.pipeline.training import feature_views
+from punctures.pipeline.training import deployable_thresholds, feature_views
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,6 @@ class EpisodeScores:
 def score_episodes(models: ModelSet, episodes: EpisodeSet) -> EpisodeScores:
     views = feature_views(episodes, models.config)
     scores = {t.key: t.detector.anomaly_score(t.inputs(views)) for t in models.detectors}
-    thresholds = {t.key: t.threshold for t in models.detectors}
+    thresholds = deployable_thresholds(models.detectors)
     severity = models.severity.predict(views.paper60) if models.severity is not None else None
     return EpisodeScores(scores, thresholds, severity)

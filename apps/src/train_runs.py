@@ -38,7 +38,7 @@ from punctures.datasets.catalog import default_catalog_path, verified_split_path
 from punctures.errors import InvalidInput
 from punctures.pipeline.features import FeatureConventions
 from punctures.pipeline.signals import Preparation
-from punctures.pipeline.training import TrainConfig
+from punctures.pipeline.training import TrainConfig, deployable_thresholds
 from punctures.validate import PARTIAL, check_output_dir, from_mapping, task_folder
 from punctures.yamlio import load_yaml
 
@@ -54,6 +54,11 @@ def train_config_from(data: Any, where: str) -> TrainConfig:
     if not isinstance(data, dict):
         raise InvalidInput(where, f"expected a mapping of TrainConfig fields, got {data!r}")
     fields = dict(data)
+    if "deployable" in fields:
+        raise InvalidInput(
+            f"{where}.deployable",
+            "a study saves its models, which need their deployable threshold; remove the field",
+        )
     for key, cls in (("preparation", Preparation), ("conventions", FeatureConventions)):
         if key in fields:
             fields[key] = from_mapping(cls, fields[key], f"{where}.{key}")
@@ -124,7 +129,7 @@ def train_task(task: TrainTask) -> TrainDone:
     with task_folder(task.out, task.name, "manifest.json") as partial:
         models = train(task.detection_ref, task.severity_ref, task.catalog, task.config, None)
         save_models(models, partial)
-    thresholds = {t.key: t.threshold for t in models.detectors}
+    thresholds = deployable_thresholds(models.detectors)
     return TrainDone(task.name, task.config.seed, thresholds, time.perf_counter() - t0, me)
 
 

@@ -175,7 +175,8 @@ def _rules(t: TrainedDetector, scores: np.ndarray, thresh: float) -> list[tuple[
                     batch_relative_threshold(scores, DEFAULT_PAPER_THRESH),
                 )
             )
-    rules.append((Rule.DEPLOYABLE, f"fixed {t.threshold:.4g} (training data)", float(t.threshold)))
+    if t.threshold is not None:
+        rules.append((Rule.DEPLOYABLE, f"fixed {t.threshold:.4g} (training data)", t.threshold))
     return rules
 
 

@@ -78,7 +78,8 @@ def _detector_table(detectors: list[TrainedDetector]) -> dict[str, list[str]]:
         table["detector"].append(f"`{t.key}`")
         table["kind"].append(str(t.detector.kind))
         table["features"].append(f"{len(names)}: {', '.join(names)}")
-        table["deployable threshold"].append(f"{t.threshold:.6g}")
+        threshold = "-" if t.threshold is None else f"{t.threshold:.6g}"
+        table["deployable threshold"].append(threshold)
         for name in TRAINING_METRICS:
             table[name].append(_fmt(t.metrics.get(name)))
     return table

@@ -26,7 +26,7 @@ from punctures.pipeline.selection import Selection
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.signals import Preparation
 from punctures.pipeline.state_files import read_json, write_json
-from punctures.pipeline.training import TrainConfig, TrainedDetector
+from punctures.pipeline.training import TrainConfig, TrainedDetector, deployable_thresholds
 from punctures.validate import path_inside
 
 # 2: detector cards name their `kind`; every detector's state holds its `offset_` and
@@ -89,6 +89,7 @@ def _detector_card(t: TrainedDetector, models: ModelSet, out: Path) -> dict[str,
 
 
 def save_models(models: ModelSet, out: Path) -> None:
+    deployable_thresholds(models.detectors)  # refused before anything is written
     out.mkdir(parents=True, exist_ok=True)
     cards = []
     for t in models.detectors:

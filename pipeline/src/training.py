@@ -63,12 +63,18 @@ class TrainConfig:
     folds: int = 5
     quantile: float = 0.99
     seed: int = 0
+    # False: no deployable threshold, so none of the `folds` out-of-fold fits. For
+    # studies that read only the paper's rule (the calibration's every evaluation);
+    # such models have no threshold a diagnosis could use and cannot be saved.
+    deployable: bool = True
 
     def __post_init__(self) -> None:
         check_int("n_features", self.n_features, 1, len(FEATURE_NAMES))
         check_int("folds", self.folds, 2, 100)
         check_range("quantile", self.quantile, 0.0, 1.0, low_inclusive=False)
         check_int("seed", self.seed, 0, 2**32 - 1)
+        if not isinstance(self.deployable, bool):
+            raise InvalidInput("deployable", f"expected true or false, got {self.deployable!r}")
         if not self.detectors:
             raise InvalidInput("detectors", "none given; name at least one detector kind")
         if not self.selections:
@@ -93,7 +99,7 @@ class TrainedDetector:
     detector: Detector
     feature_set: FeatureSet  # PAPER60 with `selection`; the detector class's
     selection: Selection | None
-    threshold: float  # the deployable rule's threshold
+    threshold: float | None  # the deployable rule's threshold (None: `TrainConfig.deployable` off)
     metrics: dict[str, float | None] = field(default_factory=dict)  # TRAINING_METRICS
 
     def inputs(self, views: FeatureViews) -> np.ndarray:
@@ -101,6 +107,21 @@ class TrainedDetector:
             return views.response
         assert self.selection is not None
         return views.paper60[:, list(self.selection.indices)]
+
+
+def deployable_thresholds(detectors: list[TrainedDetector]) -> dict[str, float]:
+    """Each detector's deployable threshold by key: what a diagnosis and a saved models
+    folder need, so detectors trained without one (`TrainConfig.deployable` off) are refused."""
+    out: dict[str, float] = {}
+    for t in detectors:
+        if t.threshold is None:
+            raise InvalidInput(
+                t.key,
+                "was trained without a deployable threshold (deployable: false); "
+                "train with deployable: true to save or diagnose with it",
+            )
+        out[t.key] = t.threshold
+    return out
 
 
 @dataclass(frozen=True)
@@ -142,9 +163,12 @@ def _fit_with_threshold(
     config: TrainConfig,
     names: tuple[str, ...],
     punctured: np.ndarray,
-) -> tuple[Detector, float, dict[str, float | None]]:
+) -> tuple[Detector, float | None, dict[str, float | None]]:
     """Fit on working `X` (columns `names`); the deployable threshold from out-of-fold
     scores; the training metrics at it (`punctured`: the punctured episodes' features)."""
+    if not config.deployable:
+        detector = make_detector(name, config.seed)
+        return detector.fit(X, np.zeros(len(X), bool), feature_names=names), None, {}
     folds = StratifiedKFold(n_splits=config.folds, shuffle=True, random_state=config.seed)
     oof = np.empty(len(X))
     for fit_idx, held_idx in folds.split(X, chambers):

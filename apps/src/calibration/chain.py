@@ -16,22 +16,32 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sklearn.base import clone
 
 from punctures.apps import workflow
 from punctures.apps.calibration.targets import CalibrationTarget, Statistic, get_target
 from punctures.apps.reproduce import VERSION, scaled, scaled_recipe
 from punctures.datasets.build import build_dataset
 from punctures.datasets.recipes import load_recipe
-from punctures.pipeline.evaluation import DetectionResult, EvaluationTarget
+from punctures.pipeline.data import open_episodes
+from punctures.pipeline.episodes import EpisodeSet
+from punctures.pipeline.evaluation import DetectionResult, EvaluationTarget, evaluate_detectors
 from punctures.pipeline.kinds import DetectorKind
+from punctures.pipeline.model_store import ModelSet
 from punctures.pipeline.selection import SelectionMethod
 from punctures.pipeline.thresholds import Rule
-from punctures.pipeline.training import PAPER_DETECTORS, TrainConfig, detector_key
+from punctures.pipeline.training import (
+    PAPER_DETECTORS,
+    TrainConfig,
+    TrainedDetector,
+    detector_key,
+    feature_views,
+)
 from punctures.recorder.plans import load_plan
 from punctures.recorder.runner import record_campaign
 from punctures.recorder.sim.params import SimParams
@@ -39,10 +49,21 @@ from punctures.recorder.sim.profiles import RigProfile, save_profile
 
 # The paper's three detectors on the paper's t-test selection, otherwise `reproduce`'s
 # training configuration. The objective reads the paper's rule only, which the
-# deployable threshold's out-of-fold scores do not touch: two folds instead of five
-# leave every trained detector and paper-rule statistic as it is and save three of the
-# six fits of each detector.
-CHAIN_CONFIG = TrainConfig(detectors=PAPER_DETECTORS, selections=(SelectionMethod.TTEST,), folds=2)
+# deployable threshold does not touch: training without one leaves every trained
+# detector and paper-rule statistic as it is and saves the out-of-fold fits (two of
+# the autoencoder's three trainings, the larger part of an evaluation's time).
+CHAIN_CONFIG = TrainConfig(
+    detectors=PAPER_DETECTORS, selections=(SelectionMethod.TTEST,), deployable=False
+)
+
+# The paper does not publish its one-class SVM's `nu`, the bound on the share of training
+# episodes left outside the boundary, and that setting rather than the rig sets the
+# detector's false alarms: at the pipeline's 0.05 about one working test episode in
+# twenty is flagged, so the paper's precision of 1.0 is beyond any rig. The objective
+# therefore profiles it out (`objective.terms`): a candidate's one-class SVM statistics
+# are those of the value of this grid that comes closest to the paper's. It never
+# changes a rig parameter or what `reproduce` trains.
+OCSVM_NU_GRID = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
 
 
 @dataclass(frozen=True)
@@ -65,6 +86,8 @@ class ChainResult:
     episodes: int
     punctured: int
     mean_errors: tuple[float, float] = field(default=(float("nan"), float("nan")))
+    # the one-class SVM's statistics at each `OCSVM_NU_GRID` value (nu -> name -> value)
+    ocsvm_by_nu: dict[float, dict[str, float]] = field(default_factory=dict)
 
 
 def _statistic(result: DetectionResult, statistic: Statistic) -> float:
@@ -77,17 +100,51 @@ def _statistic(result: DetectionResult, statistic: Statistic) -> float:
     return float(s[str(statistic)])
 
 
-def statistics_of(target: CalibrationTarget, results: list[DetectionResult]) -> ChainResult:
-    """The target's statistics from the paper-rule results of its test split."""
+def _paper_rule(results: list[DetectionResult], key: str) -> DetectionResult:
+    return next(r for r in results if r.key == key and r.rule == Rule.PAPER)
+
+
+def statistics_of(
+    target: CalibrationTarget,
+    results: list[DetectionResult],
+    ocsvm_results: dict[float, list[DetectionResult]] | None = None,
+) -> ChainResult:
+    """The target's statistics from the paper-rule results of its test split, and the
+    one-class SVM's at each value of `nu` in `ocsvm_results` (nu -> its results)."""
     found: dict[DetectorKind, DetectionResult] = {}
     for kind in {s.detector for s in target.statistics}:
-        key = detector_key(kind, SelectionMethod.TTEST)
-        found[kind] = next(r for r in results if r.key == key and r.rule == Rule.PAPER)
+        found[kind] = _paper_rule(results, detector_key(kind, SelectionMethod.TTEST))
     values = {s.name: _statistic(found[s.detector], s.statistic) for s in target.statistics}
+    ocsvm = [s for s in target.statistics if s.detector == DetectorKind.OCSVM]
+    by_nu = {
+        nu: {s.name: _statistic(_paper_rule(r, _OCSVM_KEY), s.statistic) for s in ocsvm}
+        for nu, r in (ocsvm_results or {}).items()
+    }
     ae = found[DetectorKind.AUTOENCODER]
     labels = ae.labels.astype(bool)
     means = (float(np.mean(ae.scores[~labels])), float(np.mean(ae.scores[labels])))
-    return ChainResult(values, len(labels), int(labels.sum()), means)
+    return ChainResult(values, len(labels), int(labels.sum()), means, by_nu)
+
+
+_OCSVM_KEY = detector_key(DetectorKind.OCSVM, SelectionMethod.TTEST)
+
+
+def _ocsvm_results(
+    models: ModelSet, train: EpisodeSet, test: EpisodeSet
+) -> dict[float, list[DetectionResult]]:
+    """The trained one-class SVM refitted at each `OCSVM_NU_GRID` value on the same
+    training features, and scored by the paper's rule (its own boundary) on `test`."""
+    fitted = models.detector(_OCSVM_KEY)
+    assert fitted.selection is not None
+    working = ~train.is_punctured
+    X = feature_views(train, models.config).paper60[working][:, list(fitted.selection.indices)]
+    out: dict[float, list[DetectionResult]] = {}
+    for nu in OCSVM_NU_GRID:
+        detector = clone(fitted.detector).set_params(nu=nu)
+        detector.fit(X, np.zeros(len(X), bool), feature_names=fitted.selection.names)
+        variant: TrainedDetector = replace(fitted, detector=detector)
+        out[nu] = evaluate_detectors([variant], {test.name: test}, models.config)
+    return out
 
 
 def run_job(job: ChainJob) -> ChainResult:
@@ -112,6 +169,9 @@ def run_job(job: ChainJob) -> ChainResult:
         evaluation = workflow.evaluate(
             models, [EvaluationTarget(ref)], catalog, simulated=True, progress=None
         )
-        return statistics_of(target, evaluation.detection)
+        train, _ = open_episodes(ref, catalog, default_split="train")
+        test, _ = open_episodes(ref, catalog)
+        by_nu = _ocsvm_results(models, train, test)
+        return statistics_of(target, evaluation.detection, by_nu)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from punctures.apps.calibration.chain import ChainJob, ChainResult, run_job
-from punctures.apps.calibration.objective import Term, objective, terms
+from punctures.apps.calibration.objective import Term, objective, profiled_nu, terms
 from punctures.apps.calibration.space import ParameterSpace, calibration_space
 from punctures.apps.calibration.targets import PAPER_DATASET1, get_target
 from punctures.datasets.catalog import code_version
@@ -101,6 +101,7 @@ class Evaluated:
     values: dict[str, float]
     objective: float
     terms: list[Term]
+    ocsvm_nu: float | None = None  # the profiled one-class SVM setting (`objective`)
 
 
 @dataclass
@@ -169,7 +170,8 @@ class _Search:
     def _record(self, key: tuple[float, ...], result: ChainResult) -> None:
         value = objective(self.target, result)
         values = self.space.values(self.space.params_at(np.array(key)))
-        done = Evaluated(len(self.history) + 1, key, values, value, terms(self.target, result))
+        nu = profiled_nu(self.target, result)
+        done = Evaluated(len(self.history) + 1, key, values, value, terms(self.target, result), nu)
         self.cache[key] = done
         self.history.append(done)
         if self.log:
@@ -181,7 +183,8 @@ class _Search:
 
         def detection(kind: str) -> str:
             acc, prec, rec = (m.get(f"{kind} {s}", math.nan) for s in _DETECTION)
-            return f"{kind} {100 * acc:.2f} % (P {prec:.2f}, R {rec:.2f})"
+            setting = f" at nu {e.ocsvm_nu:g}" if kind == "ocsvm" and e.ocsvm_nu else ""
+            return f"{kind}{setting} {100 * acc:.2f} % (P {prec:.2f}, R {rec:.2f})"
 
         return (
             f"evaluation {e.index}/{self.settings.budget}: objective {e.objective:.2f} "

@@ -11,6 +11,11 @@ the objective is a chi-square: about one per statistic is as close as the data c
 - the autoencoder's punctured:working error ratio, on a log scale: reconstruction
   errors are taken as exponential (coefficient of variation 1), so the log of a mean
   over n episodes has a standard error of 1/sqrt(n) and the log ratio the sum of both.
+
+A detector setting the paper does not publish is a nuisance parameter, profiled out as
+in a profile likelihood: the one-class SVM's statistics are taken at the `nu` of
+`chain.OCSVM_NU_GRID` whose terms sum lowest (`profiled_nu`), so the fit moves the rig
+for what the rig changes, not for a false-alarm rate `nu` fixes.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from dataclasses import dataclass
 
 from punctures.apps.calibration.chain import ChainResult
 from punctures.apps.calibration.targets import CalibrationTarget, Statistic, TargetStatistic
+from punctures.pipeline.kinds import DetectorKind
 
 # what a candidate whose statistics cannot be computed scores: worse than any real one
 FAILED = 1e12
@@ -45,21 +51,45 @@ def standard_error(statistic: TargetStatistic, result: ChainResult) -> float:
     return math.sqrt(p * (1 - p) / (n + 4))
 
 
+def _term(s: TargetStatistic, measured: float, result: ChainResult) -> Term:
+    if s.statistic == Statistic.ERROR_RATIO:
+        ok = math.isfinite(measured) and measured > 0
+        diff = math.log(measured) - math.log(s.paper) if ok else math.nan
+    else:
+        diff = measured - s.paper
+    return Term(s.name, s.paper, measured, diff / standard_error(s, result))
+
+
+def _chi2(terms: list[Term]) -> float:
+    value = sum(t.z**2 for t in terms)
+    return value if math.isfinite(value) else FAILED
+
+
+def profiled_nu(target: CalibrationTarget, result: ChainResult) -> float | None:
+    """The one-class SVM `nu` whose statistics come closest to the paper's (None: the
+    result has no alternatives, and the trained detector's own statistics stand)."""
+    ocsvm = [s for s in target.statistics if s.detector == DetectorKind.OCSVM]
+    if not result.ocsvm_by_nu or not ocsvm:
+        return None
+    return min(
+        result.ocsvm_by_nu,
+        key=lambda nu: (
+            _chi2([_term(s, result.ocsvm_by_nu[nu][s.name], result) for s in ocsvm]),
+            nu,
+        ),
+    )
+
+
 def terms(target: CalibrationTarget, result: ChainResult) -> list[Term]:
-    """Every target statistic: the paper's value, the candidate's, the z-score."""
-    out = []
-    for s in target.statistics:
-        measured = result.statistics[s.name]
-        if s.statistic == Statistic.ERROR_RATIO:
-            ok = math.isfinite(measured) and measured > 0
-            diff = math.log(measured) - math.log(s.paper) if ok else math.nan
-        else:
-            diff = measured - s.paper
-        out.append(Term(s.name, s.paper, measured, diff / standard_error(s, result)))
-    return out
+    """Every target statistic: the paper's value, the candidate's, the z-score (the
+    one-class SVM's at `profiled_nu`)."""
+    measured = dict(result.statistics)
+    nu = profiled_nu(target, result)
+    if nu is not None:
+        measured |= result.ocsvm_by_nu[nu]
+    return [_term(s, measured[s.name], result) for s in target.statistics]
 
 
 def objective(target: CalibrationTarget, result: ChainResult) -> float:
     """The sum of squared z-scores (`FAILED` when a statistic could not be computed)."""
-    value = sum(t.z**2 for t in terms(target, result))
-    return value if math.isfinite(value) else FAILED
+    return _chi2(terms(target, result))

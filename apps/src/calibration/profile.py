@@ -25,6 +25,8 @@ def summary(result: CalibrationResult) -> str:
         f"objective (sum of squared z-scores): {start.objective:.2f} at the start, "
         f"{best.objective:.2f} at the end (evaluation {best.index})",
         f"campaign fraction: {s.fraction:g}",
+        "one-class SVM nu (profiled out, the paper gives none): "
+        f"{_nu(start.ocsvm_nu)} at the start, {_nu(best.ocsvm_nu)} at the end",
         f"started from: {_start(result)}",
         "fitted parameters (start -> fitted, physical range):",
     ]
@@ -38,6 +40,10 @@ def summary(result: CalibrationResult) -> str:
     for t0, t1 in zip(start.terms, best.terms, strict=True):
         lines.append(f"  {t0.name}: {t0.paper:.4g}, {t0.measured:.4g}, {t1.measured:.4g}")
     return "\n".join(lines)
+
+
+def _nu(value: float | None) -> str:
+    return "none" if value is None else f"{value:g}"
 
 
 def _start(result: CalibrationResult) -> str:
