@@ -200,6 +200,43 @@ def test_a_tiny_calibration_is_reproducible_and_writes_a_profile_with_provenance
     assert fitted == defaults  # nothing but the fitted parameter moved
 
 
+def test_a_stopped_calibration_resumes_from_its_history(tmp_path, capsys):
+    """A fit run again with its history replays the evaluations it holds (no chain run)
+    and goes on to the same profile as an uninterrupted fit; another fit's history, or a
+    damaged one, is refused."""
+    history = tmp_path / "fit.jsonl"
+    base = ["sim", "calibrate", "--target", PAPER_DATASET1, "--seed", "1", *TINY]
+    whole = tmp_path / "whole.yaml"
+    code, _, err = run_cli([*base, "--budget", "6", "--out", str(whole)], capsys)
+    assert code == 0, err
+    # stopped early (its budget ran out: nothing written), then resumed with more budget
+    short = [*base, "--budget", "2", "--history", str(history), "--out", str(tmp_path / "x.yaml")]
+    code, _, err = run_cli(short, capsys)
+    assert code == 1 and not (tmp_path / "x.yaml").exists(), err
+    assert len(history.read_text().splitlines()) == 3  # the fit's identity, two evaluations
+    resumed = tmp_path / "resumed.yaml"
+    code, _, err = run_cli(
+        [*base, "--budget", "6", "--history", str(history), "--out", str(resumed)], capsys
+    )
+    assert code == 0, err
+    assert err.count("(from the history)") == 2
+    assert resumed.read_bytes() == whole.read_bytes()
+    other = [*base[:-4], "--fit", FIRST, "--fraction", "0.05", "--tolerance", "1e9"]
+    other[other.index("1")] = "2"  # another seed
+    code, _, err = run_cli(
+        [*other, "--budget", "2", "--history", str(history), "--out", str(tmp_path / "y.yaml")],
+        capsys,
+    )
+    assert code == 2 and "belongs to another fit" in err and "seed" in err
+    lines = history.read_text().splitlines()
+    history.write_text("\n".join([lines[0], "{broken", *lines[1:]]) + "\n")
+    code, _, err = run_cli(
+        [*base, "--budget", "2", "--history", str(history), "--out", str(tmp_path / "z.yaml")],
+        capsys,
+    )
+    assert code == 2 and "line 2 is damaged" in err
+
+
 def test_a_calibration_that_cannot_converge_says_so_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "p.yaml"
     args = ["sim", "calibrate", "--target", PAPER_DATASET1, "--out", str(out), *TINY]

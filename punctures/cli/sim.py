@@ -130,6 +130,11 @@ def calibrate(
         "--start",
         help="Start from this rig profile (built-in name or file; default: uncalibrated).",
     ),
+    history: Path | None = typer.Option(
+        None,
+        "--history",
+        help="Keep every evaluation in this JSON-lines file; run again with it to resume.",
+    ),
     workers: int | None = WORKERS_OPTION,
     cluster: str | None = CLUSTER_OPTION,
     scheduler_file: Path | None = SCHEDULER_FILE_OPTION,
@@ -146,7 +151,14 @@ def calibrate(
     from punctures.errors import InvalidInput
 
     settings = CalibrationSettings(
-        target, seed, budget, fraction, tolerance, tuple(fit), start=start
+        target,
+        seed,
+        budget,
+        fraction,
+        tolerance,
+        tuple(fit),
+        start=start,
+        history=str(history) if history else "",
     )
     if out.exists():
         raise InvalidInput("--out", f"{out} already exists; give a new file for the profile")

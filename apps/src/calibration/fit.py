@@ -39,11 +39,14 @@ import math
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
 
 from punctures.apps.calibration.chain import ChainJob, ChainResult, run_job
+from punctures.apps.calibration.history import History
 from punctures.apps.calibration.objective import Term, objective, profiled_nu, terms
 from punctures.apps.calibration.space import ParameterSpace, calibration_space
 from punctures.apps.calibration.targets import PAPER_DATASET1, get_target
@@ -80,6 +83,7 @@ class CalibrationSettings:
     fit: tuple[str, ...] = ()  # the parameter keys to fit (`space.fittable`); empty: every one
     workdir: str | None = None  # scratch folders of the evaluations
     start: str = ""  # the rig profile (built-in name or file) the fit starts from; "": defaults
+    history: str = ""  # the evaluations' JSON-lines file (`history`); "": none kept
 
     def __post_init__(self) -> None:
         get_target(self.target)  # an unknown or blind target is refused here
@@ -139,8 +143,10 @@ class _Search:
         space: ParameterSpace,
         mapper: Mapper,
         log: Callable[[str], None] | None,
+        history: History | None = None,
     ) -> None:
         self.settings, self.space, self.mapper, self.log = settings, space, mapper, log
+        self.history_file = history
         self.target = get_target(settings.target)
         self.cache: dict[tuple[float, ...], Evaluated] = {}
         self.history: list[Evaluated] = []
@@ -159,15 +165,21 @@ class _Search:
         room = self.settings.budget - len(self.history)
         if len(todo) > room:
             todo = todo[:room]
-        results = self.mapper(run_job, [self._job(np.array(k)) for k in todo]) if todo else []
-        for key, result in zip(todo, results, strict=True):
-            self._record(key, result)
+        known = self.history_file.known if self.history_file else {}
+        run = [k for k in todo if k not in known]
+        results = iter(self.mapper(run_job, [self._job(np.array(k)) for k in run]) if run else [])
+        for key in todo:  # as the mapper yields them (in `run`'s order), so each is logged
+            replayed = key in known
+            result = known[key] if replayed else next(results)
+            if self.history_file:
+                self.history_file.add(key, result)
+            self._record(key, result, replayed)
         if any(k not in self.cache for k in keys):
             self.stop_reason = f"the budget of {self.settings.budget} evaluations ran out"
             raise _Stop
         return [self.cache[k] for k in keys]
 
-    def _record(self, key: tuple[float, ...], result: ChainResult) -> None:
+    def _record(self, key: tuple[float, ...], result: ChainResult, replayed: bool) -> None:
         value = objective(self.target, result)
         values = self.space.values(self.space.params_at(np.array(key)))
         nu = profiled_nu(self.target, result)
@@ -175,7 +187,7 @@ class _Search:
         self.cache[key] = done
         self.history.append(done)
         if self.log:
-            self.log(self._line(done))
+            self.log(self._line(done) + (" (from the history)" if replayed else ""))
 
     def _line(self, e: Evaluated) -> str:
         best = min(h.objective for h in self.history)
@@ -238,7 +250,12 @@ def calibrate(
         base = load_profile(settings.start).params
     space = calibration_space(base, settings.fit)
     version = code_version()  # before the run: what a later edit of the tree cannot change
-    search = _Search(settings, space, mapper or _in_process, log)
+    history = (
+        History(Path(settings.history), _identity(settings, space, version))
+        if settings.history
+        else None
+    )
+    search = _Search(settings, space, mapper or _in_process, log, history)
     start = space.start()
     try:
         search.evaluate_many(first_points(start))  # one batch: in parallel on an engine
@@ -263,6 +280,20 @@ def calibrate(
     except _Stop:
         pass
     return _result(settings, space, search, version)
+
+
+def _identity(settings: CalibrationSettings, space: ParameterSpace, version: str) -> dict[str, Any]:
+    """What a history must match to be replayed: everything an evaluation's result or
+    COBYLA's path depends on (not the budget or tolerance, which only say when to stop)."""
+    profile = start_profile(settings)
+    return {
+        "target": settings.target,
+        "seed": settings.seed,
+        "fraction": settings.fraction,
+        "parameters": list(space.keys),
+        "start": profile.sha256 if profile else "uncalibrated defaults",
+        "code_version": version,
+    }
 
 
 def start_profile(settings: CalibrationSettings) -> RigProfile | None:
