@@ -562,3 +562,6 @@ __all__ = [
     "detector_class",
     "register",
 ]
+
+# the detectors kept in their own modules register themselves on import
+from punctures.pipeline import innovation_detector  # noqa: E402, F401

@@ -18,6 +18,7 @@ class DetectorKind(StrEnum):
     IFOREST = "iforest"
     AUTOENCODER = "autoencoder"
     RESPONSE_RATIO = "response-ratio"
+    INNOVATION_RATIO = "innovation-ratio"
 
 
 class FeatureSet(StrEnum):
@@ -25,3 +26,4 @@ class FeatureSet(StrEnum):
 
     PAPER60 = "paper60"  # the paper's sixty features (`features.FEATURE_NAMES`), then a selection
     RESPONSE = "response"  # the two response ratios (`response.RESPONSE_FEATURE_NAMES`)
+    INNOVATION = "innovation"  # the innovation ratio (`innovation.INNOVATION_FEATURE_NAMES`)

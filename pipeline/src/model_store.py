@@ -20,13 +20,18 @@ from punctures import __version__
 from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import detector_class
 from punctures.pipeline.features import FEATURE_NAMES, FeatureConventions
+from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.model_card import README, model_card
-from punctures.pipeline.response import RESPONSE_FEATURE_NAMES
 from punctures.pipeline.selection import Selection
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.signals import Preparation
 from punctures.pipeline.state_files import read_json, write_json
-from punctures.pipeline.training import TrainConfig, TrainedDetector, deployable_thresholds
+from punctures.pipeline.training import (
+    OWN_FEATURES,
+    TrainConfig,
+    TrainedDetector,
+    deployable_thresholds,
+)
 from punctures.validate import path_inside
 
 # 2: detector cards name their `kind`; every detector's state holds its `offset_` and
@@ -69,7 +74,7 @@ def _detector_card(t: TrainedDetector, models: ModelSet, out: Path) -> dict[str,
         "key": t.key,
         "kind": str(det.kind),
         "feature_set": t.feature_set,
-        "features": list(t.selection.names) if t.selection else list(RESPONSE_FEATURE_NAMES),
+        "features": list(t.feature_names),
         "selection": t.selection.to_dict() if t.selection else None,
         # scikit-learn's `feature_names_in_`, when the detector was fitted with names
         "feature_names_in": (
@@ -159,8 +164,13 @@ def _load_detector(folder: Path, card_name: str) -> TrainedDetector:
     if not isinstance(key, str) or not math.isfinite(threshold):
         raise InvalidInput(where, "detector card unreadable (its key or threshold)")
     detector = detector_class(kind, where).load_state(folder, _file_stem(key), params, names)
+    if feature_set not in {str(f) for f in FeatureSet}:
+        raise InvalidInput(where, f"unknown feature set {feature_set!r}; retrain the models")
+    feature_set = FeatureSet(feature_set)
     chosen = Selection.from_dict(selection) if selection else None
-    n = len(chosen.indices) if chosen else len(RESPONSE_FEATURE_NAMES)
+    if chosen is None and feature_set == FeatureSet.PAPER60:
+        raise InvalidInput(where, "a detector on the sixty features has no selection in its card")
+    n = len(chosen.indices) if chosen else len(OWN_FEATURES[feature_set])
     if detector.n_features_in_ != n:
         raise InvalidInput(
             where,

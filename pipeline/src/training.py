@@ -2,8 +2,9 @@
 
 Detectors are fitted on the working episodes of the training split only. For each
 feature selection (the paper's t-test ranking and the working-only one) each detector
-on the sixty features is trained once; the response-ratio detector uses its own two
-features (each detector class declares the features it reads, `Detector.feature_set`).
+on the sixty features is trained once; the response-ratio and innovation-ratio
+detectors use their own features (each detector class declares the features it reads,
+`Detector.feature_set`; `OWN_FEATURES` names each set's columns).
 The deployable threshold of every detector is the `quantile` of out-of-fold
 scores of the working training episodes (`folds`-fold, stratified by chamber). Each
 detector knows its features' names (`feature_names_in_`) and comes with the training
@@ -22,6 +23,7 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.detectors import Detector, DetectorKind, detector_class
 from punctures.pipeline.episodes import EpisodeSet
 from punctures.pipeline.features import FEATURE_NAMES, FeatureConventions, extract
+from punctures.pipeline.innovation import INNOVATION_FEATURE_NAMES, innovation_ratios
 from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.response import RESPONSE_FEATURE_NAMES, response_ratios
 from punctures.pipeline.selection import (
@@ -35,6 +37,13 @@ from punctures.pipeline.thresholds import deployable_threshold
 from punctures.validate import check_int, check_range
 
 PAPER_DETECTORS = (DetectorKind.OCSVM, DetectorKind.IFOREST, DetectorKind.AUTOENCODER)
+# the detectors beyond the paper, each on its own features
+OWN_FEATURE_DETECTORS = (DetectorKind.RESPONSE_RATIO, DetectorKind.INNOVATION_RATIO)
+# the columns of every feature set a detector reads whole (no selection)
+OWN_FEATURES: dict[FeatureSet, tuple[str, ...]] = {
+    FeatureSet.RESPONSE: RESPONSE_FEATURE_NAMES,
+    FeatureSet.INNOVATION: INNOVATION_FEATURE_NAMES,
+}
 SELECTIONS = tuple(SelectionMethod)
 # what `TrainedDetector.metrics` holds, at the deployable threshold, on the training split
 TRAINING_METRICS = {
@@ -58,7 +67,7 @@ class TrainConfig:
     preparation: Preparation = field(default_factory=Preparation)
     conventions: FeatureConventions = field(default_factory=FeatureConventions)
     n_features: int = 20
-    detectors: tuple[str, ...] = (*PAPER_DETECTORS, DetectorKind.RESPONSE_RATIO)
+    detectors: tuple[str, ...] = (*PAPER_DETECTORS, *OWN_FEATURE_DETECTORS)
     selections: tuple[str, ...] = SELECTIONS
     folds: int = 5
     quantile: float = 0.99
@@ -103,10 +112,15 @@ class TrainedDetector:
     metrics: dict[str, float | None] = field(default_factory=dict)  # TRAINING_METRICS
 
     def inputs(self, views: FeatureViews) -> np.ndarray:
-        if self.feature_set == FeatureSet.RESPONSE:
-            return views.response
+        if self.feature_set != FeatureSet.PAPER60:
+            return views.own(self.feature_set)
         assert self.selection is not None
         return views.paper60[:, list(self.selection.indices)]
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """The columns it reads: its selection's, or its whole feature set's."""
+        return self.selection.names if self.selection else OWN_FEATURES[self.feature_set]
 
 
 def deployable_thresholds(detectors: list[TrainedDetector]) -> dict[str, float]:
@@ -126,10 +140,21 @@ def deployable_thresholds(detectors: list[TrainedDetector]) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class FeatureViews:
-    """Both feature sets of some episodes, from one pass of the low-pass filter."""
+    """Every feature set of some episodes, from one pass of the low-pass filter."""
 
     paper60: np.ndarray  # (N, 60), FEATURE_NAMES
     response: np.ndarray  # (N, 2), RESPONSE_FEATURE_NAMES
+    innovation: np.ndarray  # (N, 1), INNOVATION_FEATURE_NAMES
+
+    def own(self, feature_set: FeatureSet) -> np.ndarray:
+        """The columns of a feature set read whole (`OWN_FEATURES`)."""
+        if feature_set == FeatureSet.RESPONSE:
+            return self.response
+        if feature_set == FeatureSet.INNOVATION:
+            return self.innovation
+        raise InvalidInput(
+            "feature set", f"{feature_set!r} is not read whole; it needs a selection"
+        )
 
 
 def feature_views(episodes: EpisodeSet, config: TrainConfig) -> FeatureViews:
@@ -138,6 +163,7 @@ def feature_views(episodes: EpisodeSet, config: TrainConfig) -> FeatureViews:
     return FeatureViews(
         extract(seg, mask, config.conventions),
         response_ratios(episodes, config.preparation, filtered=filtered),
+        innovation_ratios(episodes, config.preparation, filtered=filtered),
     )
 
 
@@ -206,11 +232,13 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
     chambers = train.chamber[working]
     out: list[TrainedDetector] = []
     for name in config.detectors:
-        if detector_class(name).feature_set == FeatureSet.RESPONSE:
-            X, P = views.response[working], views.response[~working]
-            fit = _fit_with_threshold(name, X, chambers, config, RESPONSE_FEATURE_NAMES, P)
+        own = detector_class(name).feature_set
+        if own != FeatureSet.PAPER60:
+            data = views.own(own)
+            X, P = data[working], data[~working]
+            fit = _fit_with_threshold(name, X, chambers, config, OWN_FEATURES[own], P)
             det, thr, metrics = fit
-            out.append(TrainedDetector(name, det, FeatureSet.RESPONSE, None, thr, metrics))
+            out.append(TrainedDetector(name, det, own, None, thr, metrics))
             continue
         for sel_name, sel in selections.items():
             columns = list(sel.indices)
