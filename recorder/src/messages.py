@@ -198,6 +198,9 @@ EPISODE_FIELDS: tuple[tuple[int, str, str, bool], ...] = (
     # (false, "") when nothing went wrong and on the simulated rig.
     (22, "flagged", "bool", False),
     (23, "quality_json", "string", False),
+    # The condition applied to the episode (`Condition.to_dict`, ramps at their value):
+    # what the simulator's options did, which the fields above cannot say.
+    (24, "condition_json", "string", False),
 )
 
 

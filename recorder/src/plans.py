@@ -16,6 +16,9 @@ listed order, because a puncture cannot be undone.
     blocks:
       - name: punctured-3
         condition: {punctures: {3: 1.06}, contact: false}   # omitted: --puncture/--contact
+                                   # simulated rig only: elastomer, puncture_growth,
+                                   # tip_load, contact_motion, temperature, imu_mount
+                                   # (recorder/src/conditions.py, docs/simulator.md)
         chambers: [3]              # or a single number
         repetitions: 50            # or {chamber: count}
         prompt: "Puncture chamber 3 with the 1.06 mm needle, then press Enter"
@@ -149,13 +152,21 @@ class Plan:
 
                 rng = np.random.default_rng([self.shuffle_seed, bi])
                 items = [items[i] for i in rng.permutation(len(items))]
-            for chamber, rep in items:
+            for position, (chamber, rep) in enumerate(items):
+                applied = condition.at(position, len(items))
                 out.append(
-                    PlannedEpisode(
-                        len(out), bi, block.name, block.protocol, chamber, condition, rep
-                    )
+                    PlannedEpisode(len(out), bi, block.name, block.protocol, chamber, applied, rep)
                 )
         return out
+
+    def simulator_only(self) -> list[str]:
+        """`blocks[i].condition.NAME` for every option only the simulated rig can apply."""
+        return [
+            f"blocks[{i}].condition.{name}"
+            for i, b in enumerate(self.blocks)
+            if b.condition is not None
+            for name in b.condition.simulator_only
+        ]
 
     def to_dict(self) -> dict[str, Any]:
         """The plan with every default filled in: what is saved beside the recordings."""

@@ -122,6 +122,12 @@ def record_campaign(
     the paced loop asks for real-time scheduling (`realtime.realtime_section`) unless
     `priority` is False (the benchmark's baseline).
     """
+    if not is_simulated(rig_spec) and plan.simulator_only():
+        raise InvalidInput(
+            "PLAN",
+            f"{', '.join(plan.simulator_only())}: only the simulated rig can apply this; "
+            "record the plan with --rig sim or remove the option",
+        )
     # A serial rig is opened first: the campaign is known by the board it reports
     # (`rigs.campaign_rig`), not by its port; the simulated rig starts where it stands.
     device = None if is_simulated(rig_spec) else open_rig(rig_spec, seed=seed)

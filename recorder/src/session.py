@@ -119,6 +119,7 @@ def episode_labels(ep: PlannedEpisode, rig_id: str, campaign: str) -> dict[str, 
         "block": ep.block,
         "block_name": ep.block_name,
         "protocol_json": json.dumps(ep.protocol.to_dict(), sort_keys=True),
+        "condition_json": json.dumps(ep.condition.to_dict(), sort_keys=True),
     }
 
 

@@ -38,6 +38,7 @@ LABEL_FIELDS = (
     "start_ns",
     "end_ns",
     "protocol_json",
+    "condition_json",
 )
 COUNT_FIELDS = ("imu_samples", "pressure_samples", "force_samples", "valve_events")
 TOPIC_OF_COUNT = {

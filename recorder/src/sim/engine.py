@@ -21,6 +21,7 @@ each step.
 
 from __future__ import annotations
 
+import dataclasses
 import typing
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ from punctures.recorder.sim.mechanics import (
     absolute_angles,
     gravity_torque,
     mass_matrix,
+    reverse_cumsum,
     tip_x,
     tip_x_jacobian,
 )
@@ -72,26 +74,59 @@ class Integrator:
         self.geo = ChainGeometry.from_params(params.mechanics, n_chambers)
         self.orifice = Orifice(params.gas)
         self.dt = params.dt_ms * 1e-3
+        self.n_chambers = n_chambers
+        self._variants: dict[tuple[float, float], Integrator] = {}
+
+    def variant(self, mass_factor: float, stiffening_factor: float) -> Integrator:
+        """This integrator for an actuator of another elastomer: its segments' mass and
+        its stiffening per kPa scaled (a condition's `elastomer`)."""
+        if mass_factor == 1.0 and stiffening_factor == 1.0:
+            return self
+        key = (mass_factor, stiffening_factor)
+        if key not in self._variants:
+            me = self.params.mechanics
+            mechanics = dataclasses.replace(
+                me,
+                segment_mass_g=me.segment_mass_g * mass_factor,
+                pressure_stiffening_per_kpa=me.pressure_stiffening_per_kpa * stiffening_factor,
+            )
+            params = dataclasses.replace(self.params, mechanics=mechanics)
+            self._variants[key] = Integrator(params, self.n_chambers)
+        return self._variants[key]
 
     # -- statics -------------------------------------------------------------------------
 
     def _static_torque(
-        self, theta: np.ndarray, gauge: np.ndarray, phys: ElasticPhysics, wall: np.ndarray
+        self,
+        theta: np.ndarray,
+        gauge: np.ndarray,
+        phys: ElasticPhysics,
+        wall: np.ndarray,
+        tip_force: np.ndarray | None = None,
     ) -> np.ndarray:
         me = self.params.mechanics
         phi = absolute_angles(theta)
         k = phys.stiffness_nm_per_rad * (1 + me.pressure_stiffening_per_kpa * gauge * 1e-3)
         tau = phys.moment_nm_per_pa * gauge - k * theta - gravity_torque(self.geo, phi, me.gravity)
+        if tip_force is not None:  # (B,) downward on the tip: a weight without mass
+            tau = tau - tip_force[:, None] * reverse_cumsum(self.geo.length * np.sin(phi))
         depth = tip_x(self.geo, phi) - wall
         force = np.where(depth > 0, me.contact_stiffness_n_per_m * depth, 0.0)
         return tau - force[:, None] * tip_x_jacobian(self.geo, phi)
 
-    def equilibrium(self, gauge: np.ndarray, phys: ElasticPhysics, wall: np.ndarray) -> np.ndarray:
-        """Joint angles where pressure, elasticity, gravity and contact balance (Newton)."""
+    def equilibrium(
+        self,
+        gauge: np.ndarray,
+        phys: ElasticPhysics,
+        wall: np.ndarray,
+        tip_force: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Joint angles where pressure, elasticity, gravity, a tip load and contact
+        balance (Newton)."""
         theta = phys.moment_nm_per_pa * gauge / phys.stiffness_nm_per_rad
         for _ in range(30):
-            r = self._static_torque(theta, gauge, phys, wall)
-            jac = self._torque_jacobian(theta, gauge, phys, wall, r)
+            r = self._static_torque(theta, gauge, phys, wall, tip_force)
+            jac = self._torque_jacobian(theta, gauge, phys, wall, r, tip_force)
             delta = np.linalg.solve(jac, -r[..., None])[..., 0]
             theta = theta + delta
             if np.max(np.abs(delta)) < 1e-12:
@@ -105,6 +140,7 @@ class Integrator:
         phys: ElasticPhysics,
         wall: np.ndarray,
         torque: np.ndarray,
+        tip_force: np.ndarray | None = None,
     ) -> np.ndarray:
         """d(static torque)/d(theta) by forward differences (`torque` at `theta`)."""
         b, k = theta.shape
@@ -113,11 +149,16 @@ class Integrator:
         for j in range(k):
             step = theta.copy()
             step[:, j] += eps
-            jac[:, :, j] = (self._static_torque(step, gauge, phys, wall) - torque) / eps
+            jac[:, :, j] = (self._static_torque(step, gauge, phys, wall, tip_force) - torque) / eps
         return jac
 
     def first_mode(
-        self, theta: np.ndarray, gauge: np.ndarray, phys: ElasticPhysics, wall: np.ndarray
+        self,
+        theta: np.ndarray,
+        gauge: np.ndarray,
+        phys: ElasticPhysics,
+        wall: np.ndarray,
+        tip_force: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The undamped first bending mode about the pose `theta`: its angular frequency
         (B,) and its shape (B, K), scaled to 1 m of horizontal tip displacement.
@@ -125,9 +166,8 @@ class Integrator:
         The stiffness is the static torque's (elasticity, gravity, contact), symmetrised;
         with M = L L^T the problem L^-1 S L^-T y = omega^2 y is symmetric (`eigh`).
         """
-        jac = self._torque_jacobian(
-            theta, gauge, phys, wall, self._static_torque(theta, gauge, phys, wall)
-        )
+        torque = self._static_torque(theta, gauge, phys, wall, tip_force)
+        jac = self._torque_jacobian(theta, gauge, phys, wall, torque, tip_force)
         stiffness = -0.5 * (jac + np.swapaxes(jac, 1, 2))
         chol_inv = np.linalg.inv(np.linalg.cholesky(mass_matrix(self.geo, theta)))
         reduced = chol_inv @ stiffness @ np.swapaxes(chol_inv, 1, 2)
@@ -139,6 +179,20 @@ class Integrator:
     # -- dynamics ------------------------------------------------------------------------
 
     def run(self, phys: BatchPhysics, protocol: Protocol, nominal_kpa: float) -> RawTraces:
+        """The batch's traces; episodes of another elastomer than the profile's run on
+        their own integrator (`variant`), each episode as it would alone."""
+        keys = np.stack([phys.segment_mass_factor, phys.stiffening_factor], axis=1)
+        groups = np.unique(keys, axis=0)
+        if len(groups) == 1:
+            return self.variant(*groups[0])._run(phys, protocol, nominal_kpa)
+        parts = []
+        for key in groups:
+            rows = np.flatnonzero(np.all(keys == key, axis=1))
+            part = _take(phys, rows)
+            parts.append((rows, self.variant(*key)._run(part, protocol, nominal_kpa)))
+        return _scatter(parts, phys.size)
+
+    def _run(self, phys: BatchPhysics, protocol: Protocol, nominal_kpa: float) -> RawTraces:
         p = self.params
         steps_per_ms = round(1.0 / p.dt_ms)
         n_steps = round(protocol.duration_ms / p.dt_ms)
@@ -169,6 +223,10 @@ class Integrator:
             bending.weight_g,
             bending.length,
             bending.wall,
+            _contiguous(phys.tip_force),
+            _contiguous(phys.wall_motion),
+            np.ascontiguousarray(phys.imu_segment, dtype=np.int64),
+            _contiguous(phys.imu_lever),
             _contiguous(state.pabs),
             _contiguous(state.supply),
             _contiguous(state.theta),
@@ -194,8 +252,12 @@ class Integrator:
         """Pre-inflated chambers, closed valves, the chain where it balances, with the
         episode's residual first-mode oscillation from the refill before it."""
         gauge = phys.p0_gauge_pa.copy()
-        rest = self.equilibrium(gauge, phys, wall)
-        omega_1, shape = self.first_mode(rest, gauge, phys, wall)
+        # the tip load and the moving object where they are at the episode's start
+        load = phys.tip_force[:, 0] + phys.tip_force[:, 1] * np.sin(phys.tip_force[:, 3])
+        tip_force = load if np.any(load) else None
+        wall = wall + phys.wall_motion[:, 0] * np.sin(phys.wall_motion[:, 2])
+        rest = self.equilibrium(gauge, phys, wall, tip_force)
+        omega_1, shape = self.first_mode(rest, gauge, phys, wall, tip_force)
         return _Start(
             pabs=gauge + self.params.gas.p_atm,
             gauge=gauge,
@@ -383,6 +445,25 @@ def _pulses_s(protocol: Protocol, valve: Valve) -> np.ndarray:
         ],
         dtype=np.float64,
     ).reshape(-1, 2)
+
+
+def _take(phys: BatchPhysics, rows: np.ndarray) -> BatchPhysics:
+    """The episodes `rows` of a batch."""
+    return BatchPhysics(
+        **{f.name: getattr(phys, f.name)[rows] for f in dataclasses.fields(BatchPhysics)}
+    )
+
+
+def _scatter(parts: list[tuple[np.ndarray, RawTraces]], size: int) -> RawTraces:
+    """One batch's traces from those of its groups of episodes (rows, traces)."""
+    out = {}
+    for f in dataclasses.fields(RawTraces):
+        first = getattr(parts[0][1], f.name)
+        full = np.empty((size, *first.shape[1:]), dtype=first.dtype)
+        for rows, raw in parts:
+            full[rows] = getattr(raw, f.name)
+        out[f.name] = full
+    return RawTraces(**out)
 
 
 def _diag(x: np.ndarray) -> np.ndarray:

@@ -48,15 +48,16 @@ class MpuImperfections:
     @property
     def accel_matrix(self) -> np.ndarray:
         """(3, 3) true -> measured specific force: sensitivity after mounting."""
-        return self.accel_sensitivity @ _small_rotation(self.mounting_rad)
+        return self.accel_sensitivity @ rotation_matrix(self.mounting_rad)
 
     @property
     def gyro_matrix(self) -> np.ndarray:
-        return self.gyro_sensitivity @ _small_rotation(self.mounting_rad)
+        return self.gyro_sensitivity @ rotation_matrix(self.mounting_rad)
 
 
-def _small_rotation(angles_rad: np.ndarray) -> np.ndarray:
-    """Rotation matrix for small angles about x, y, z (Rodrigues, exact)."""
+def rotation_matrix(angles_rad: np.ndarray) -> np.ndarray:
+    """The rotation by the rotation vector `angles_rad` (x, y, z; Rodrigues, exact for
+    any angle: the mounting's small ones and a condition's shifted mount alike)."""
     theta = float(np.linalg.norm(angles_rad))
     if theta == 0.0:
         return np.eye(3)
@@ -114,12 +115,15 @@ def imu_counts(
     noise: ImuNoiseParams,
     campaign_time_s: np.ndarray,
     unit_noise: np.ndarray,
+    mount: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Turn ideal (B, T, 3) specific force and rate at 1 kHz into int16 output counts.
 
     `campaign_time_s` (B,) is each episode's start on the rig clock (for the drift);
     `unit_noise` (B, T, 6) is standard-normal noise drawn from each episode's own
     generator, so an episode's samples never depend on what else is in the batch.
+    `mount` (B, 3, 3) turns each episode's ideal vectors before the part sees them (a
+    condition's shifted mount, `BatchPhysics.imu_rotation`); None: the design's mount.
     """
     fs = IMU_INTERNAL_RATE_HZ
     drift = np.sin(2 * math.pi * campaign_time_s / noise.drift_period_s + parts.drift_phase)
@@ -152,11 +156,14 @@ def imu_counts(
             gyro,
         ),
     ):
+        per_episode = np.broadcast_to(matrix, (force.shape[0], 3, 3))
+        if mount is not None:
+            per_episode = matrix @ mount
         sensor_chain(
             np.ascontiguousarray(ideal, dtype=np.float64),
             np.ascontiguousarray(unit_noise, dtype=np.float64),
             column,
-            np.ascontiguousarray(matrix, dtype=np.float64),
+            np.ascontiguousarray(per_episode, dtype=np.float64),
             bias.astype(np.float64),
             (drift[:, None] * amplitude).astype(np.float64),
             sigma,
@@ -187,7 +194,7 @@ def sensor_chain(
     out: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """One sensor (accelerometer or gyroscope) of every episode, compiled: ideal (B, T, 3)
-    -> matrix, bias, drift (B, 3) -> noise (`unit_noise[..., column:column + 3]` times
+    -> matrix (B, 3, 3), bias, drift (B, 3) -> noise (`unit_noise[..., column:column + 3]` times
     `sigma`) -> the Butterworth (direct form II transposed, as scipy's `lfilter`, started
     at rest on the first sample) -> every `decimation`-th sample ->
     counts (`lsb` per unit), rounded half to even and clipped to int16, into `out`."""
@@ -200,8 +207,8 @@ def sensor_chain(
         for t in range(n_samples):
             keep = t == kept * decimation
             for c in range(3):
-                v = ideal[i, t, 0] * matrix[c, 0] + ideal[i, t, 1] * matrix[c, 1]
-                v = v + ideal[i, t, 2] * matrix[c, 2]
+                v = ideal[i, t, 0] * matrix[i, c, 0] + ideal[i, t, 1] * matrix[i, c, 1]
+                v = v + ideal[i, t, 2] * matrix[i, c, 2]
                 v = v + bias[c] + drift[i, c]
                 x[c] = v + sigma * unit_noise[i, t, column + c]
             for c in range(3):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from punctures.recorder.conditions import Condition
-from punctures.recorder.sim.imu import MpuImperfections, sample_imperfections
+from punctures.recorder.sim.imu import MpuImperfections, rotation_matrix, sample_imperfections
 from punctures.recorder.sim.params import SimParams
 from punctures.recorder.sim.pneumatics import circle_area_m2
 
@@ -95,6 +95,15 @@ class BatchPhysics:
     contact: np.ndarray  # (B,) bool
     contact_preload_m: np.ndarray  # (B,) object placed this far inside the free tip position
     residual_tip_m: np.ndarray  # (B, 2) first-mode tip displacement, and rate / omega_1
+    # The condition's options (docs/simulator.md, "Conditions"); the nominal values
+    # leave the episode as it was before there were options.
+    segment_mass_factor: np.ndarray  # (B,) the elastomer's density on the segments' mass
+    stiffening_factor: np.ndarray  # (B,) on `pressure_stiffening_per_kpa`
+    tip_force: np.ndarray  # (B, 4) downward tip force N, its amplitude N, rad/s, phase
+    wall_motion: np.ndarray  # (B, 3) the object's amplitude m, rad/s, phase
+    imu_segment: np.ndarray  # (B,) 0-based segment the IMU sits on
+    imu_lever: np.ndarray  # (B, K) length of each segment up to the IMU, m
+    imu_rotation: np.ndarray  # (B, 3, 3) the mount's turn: measured = R ideal
     campaign_time_s: np.ndarray  # (B,) episode start on the rig clock
 
     @property
@@ -116,6 +125,8 @@ def sample_batch(
     The draws of one episode are made in a fixed order (pneumatic start, elasticity,
     valve jitter, contact and motion): changing it changes every simulated episode.
     `campaign_time_s` is each episode's start on the rig clock (the lab's temperature).
+    The condition's options draw nothing: they act on the drawn quantities afterwards
+    (`_options`), so an episode under a nominal condition is what it always was.
     """
     rows: dict[str, list[np.ndarray]] = {}
     for chamber, condition, rng, time_s in zip(
@@ -124,10 +135,11 @@ def sample_batch(
         i = chamber - 1
         episode = {
             **_pneumatic_start(params, unit, i, condition, nominal_pressure_kpa, rng),
-            **_elasticity(params, unit, time_s, rng),
+            **_elasticity(params, unit, time_s, rng, _offset_k(condition)),
             **_valves(params, unit, i, rng),
             **_contact_and_motion(params, condition, rng),
         }
+        episode.update(_options(params, condition, episode, time_s, len(unit.volume_m3)))
         for name, value in episode.items():
             rows.setdefault(name, []).append(np.asarray(value))
     rows["campaign_time_s"] = [np.asarray(t, dtype=float) for t in campaign_time_s]
@@ -172,12 +184,20 @@ def _pneumatic_start(
     }
 
 
-def _elasticity(params: SimParams, unit: RigUnit, time_s: float, rng: np.random.Generator) -> Row:
+def _offset_k(condition: Condition) -> float:
+    return condition.temperature.offset_k if condition.temperature is not None else 0.0
+
+
+def _elasticity(
+    params: SimParams, unit: RigUnit, time_s: float, rng: np.random.Generator, offset_k: float
+) -> Row:
     """Bending moment per pressure, stiffness and damping at the episode's silicone
-    temperature: the lab's slow cycle on the rig clock plus the episode's scatter."""
+    temperature: the lab's slow cycle on the rig clock plus the episode's scatter, plus
+    the condition's temperature offset."""
     va, me = params.variation, params.mechanics
     cycle = np.sin(2 * np.pi * time_s / va.temperature_period_s + unit.temperature_phase_rad)
     dt_k = va.temperature_drift_k * cycle + va.temperature_episode_std_k * rng.standard_normal()
+    dt_k = dt_k + offset_k
     return {
         "moment_nm_per_pa": unit.moment_nm_per_pa,
         "stiffness_nm_per_rad": unit.stiffness_nm_per_rad * (1 + me.modulus_per_k * dt_k),
@@ -213,6 +233,61 @@ def _contact_and_motion(params: SimParams, condition: Condition, rng: np.random.
         * max(me.contact_preload_mm + va.contact_preload_std_mm * rng.standard_normal(), 0.0),
         "residual_tip_m": 1e-3 * va.residual_tip_mm * rng.standard_normal(2),
     }
+
+
+def _options(params: SimParams, condition: Condition, episode: Row, time_s: float, k: int) -> Row:
+    """The condition's options on one episode's drawn quantities (docs/simulator.md,
+    "Conditions"): the elastomer relative to the profile's Ecoflex 00-50, the warmer
+    air's faster flows, the object's shift and motion, the tip load, the IMU's mount."""
+    ratios = condition.elastomer.ratios()
+    gas_factor = 1.0
+    if condition.temperature is not None:
+        t = params.gas.temperature_k
+        # dp/dt of an orifice's flow goes with R T m, m with 1 / sqrt(R T): sqrt(T).
+        gas_factor = float(np.sqrt((t + condition.temperature.offset_k) / t))
+    out: Row = {
+        "segment_mass_factor": ratios.density,
+        "stiffening_factor": 1.0 / ratios.stiffness,
+        "tip_force": np.zeros(4),
+        "wall_motion": np.zeros(3),
+    }
+    if not ratios.nominal:
+        # Moment per kPa is the pressure on the section (geometry); compliance, the wall
+        # stretching, goes with 1 / E as the stiffness goes with E.
+        out["stiffness_nm_per_rad"] = np.asarray(episode["stiffness_nm_per_rad"]) * ratios.stiffness
+        out["damping_s"] = float(episode["damping_s"]) * ratios.damping
+        out["compliance_m3_per_pa"] = np.asarray(episode["compliance_m3_per_pa"]) / ratios.stiffness
+    if gas_factor != 1.0:
+        for name in ("puncture_cda_m2", "inlet_cda_m2", "exhaust_cda_m2"):
+            out[name] = np.asarray(episode[name]) * gas_factor
+    load = condition.tip_load
+    if load is not None:
+        omega = 2 * np.pi * load.frequency_hz
+        out["tip_force"] = np.array([load.force_n, load.amplitude_n, omega, omega * time_s])
+    motion = condition.contact_motion
+    if motion is not None:
+        omega = 2 * np.pi * motion.frequency_hz
+        out["contact_preload_m"] = float(episode["contact_preload_m"]) + 1e-3 * motion.shift_mm
+        out["wall_motion"] = np.array([1e-3 * motion.amplitude_mm, omega, omega * time_s])
+    out.update(_imu_mount(params, condition, k))
+    return out
+
+
+def _imu_mount(params: SimParams, condition: Condition, k: int) -> Row:
+    """Where along the chain the IMU sits (its segment and the lever of each segment up
+    to it) and how its axes are turned."""
+    length = params.mechanics.segment_length_mm * 1e-3
+    mount = condition.imu_mount
+    offset = 0.0 if mount is None else mount.offset_mm * 1e-3
+    position = k * length - offset  # from the base
+    segment = min(max(int(np.ceil(position / length - 1e-9)) - 1, 0), k - 1)
+    lever = np.zeros(k)
+    lever[:segment] = length
+    lever[segment] = length * ((position - segment * length) / length if offset else 1.0)
+    rotation = np.eye(3)
+    if mount is not None:
+        rotation = rotation_matrix(np.deg2rad(np.asarray(mount.rotation_deg))).T
+    return {"imu_segment": segment, "imu_lever": lever, "imu_rotation": rotation}
 
 
 def _lognormal(cv: float, z: np.ndarray) -> np.ndarray:

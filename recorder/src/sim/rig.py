@@ -208,6 +208,12 @@ class SimulatedRig(Rig):
     def _hold_actuator(self) -> ClosedLoopActuator:
         """The hold in progress, or a new one from the pre-inflated actuator (each hold
         draws its noise from its own generator, `[seed, 2, n]`)."""
+        if self._condition.simulator_only:
+            raise InvalidInput(
+                "condition",
+                f"a closed-loop hold simulates punctures and contact only, not "
+                f"{', '.join(self._condition.simulator_only)}; hold under a plain condition",
+            )
         if self._hold is None:
             self._hold = ClosedLoopActuator(
                 self._integrator,
@@ -343,6 +349,7 @@ class SimulatedRig(Rig):
             self.params.imu_noise,
             phys.campaign_time_s,
             unit_noise,
+            phys.imu_rotation,
         )
         streams = [
             self._stream(protocol, req, starts[i], accel[i], gyro[i], raw, i, rngs[i])

@@ -119,6 +119,10 @@ def integrate(
     weight_g: np.ndarray,
     length: np.ndarray,
     wall: np.ndarray,
+    tip_force: np.ndarray,
+    wall_motion: np.ndarray,
+    imu_segment: np.ndarray,
+    imu_lever: np.ndarray,
     pabs0: np.ndarray,
     supply0: np.ndarray,
     theta0: np.ndarray,
@@ -141,6 +145,11 @@ def integrate(
     pulsation and stroke frequency (rad/s), the stiffening per Pa, contact stiffness and
     damping, gravity, the BDF2 factor 2 dt / 3. `leak_cda` (B, K) is 0 for an intact
     chamber; `stroke_phase` (B,) is the pump's phase at each episode's start.
+
+    A condition's options (all 0 or the tip for a nominal one): `tip_force` (B, 4) a
+    downward force on the tip, F0 + A sin(w t + psi), as (F0, A, w, psi); `wall_motion`
+    (B, 3) the object's position, wall + a sin(w t + psi), as (a, w, psi); the IMU sits
+    on segment `imu_segment` (B,), at the end of the levers `imu_lever` (B, K).
     """
     dt = scalars[0]
     steps_per_ms = int(scalars[1])
@@ -166,6 +175,14 @@ def integrate(
     for b in range(n_batch):
         i_test = test[b]
         supply = supply0[b]
+        m_imu = imu_segment[b]
+        load0, load_amp, load_w, load_psi = (
+            tip_force[b, 0],
+            tip_force[b, 1],
+            tip_force[b, 2],
+            tip_force[b, 3],
+        )
+        wall_amp, wall_w, wall_psi = wall_motion[b, 0], wall_motion[b, 1], wall_motion[b, 2]
         open_in = 0.0
         open_ex = 0.0
         for j in range(k):
@@ -192,13 +209,15 @@ def integrate(
                 az = 0.0
                 x = 0.0
                 for j in range(k):
-                    phid += omega[j]
-                    phidd += alpha[j]
-                    ax += length[j] * (phidd * cos[j] - phid**2 * sin[j])
-                    az += length[j] * (phidd * sin[j] + phid**2 * cos[j])
                     x += length[j] * sin[j]
-                st = sin[k - 1]
-                ct = cos[k - 1]
+                    if j <= m_imu:
+                        lever = imu_lever[b, j]
+                        phid += omega[j]
+                        phidd += alpha[j]
+                        ax += lever * (phidd * cos[j] - phid**2 * sin[j])
+                        az += lever * (phidd * sin[j] + phid**2 * cos[j])
+                st = sin[m_imu]
+                ct = cos[m_imu]
                 fz = az + g
                 imu_force[b, s, 0] = ax * ct + fz * st
                 imu_force[b, s, 1] = 0.0
@@ -255,13 +274,22 @@ def integrate(
             speed = 0.0
             for j in range(k):
                 speed += jx[j] * omega[j]
+            if wall_amp != 0.0:  # the object moves: depth and speed relative to it
+                depth -= wall_amp * math.sin(wall_w * t + wall_psi)
+                speed -= wall_amp * wall_w * math.cos(wall_w * t + wall_psi)
+            load = load0
+            if load_amp != 0.0:
+                load += load_amp * math.sin(load_w * t + load_psi)
             force = 0.0
             if depth > 0:
                 force = max(k_contact * depth + c_contact * speed, 0.0)
             force_n[b, n] = force
             gravity = 0.0
             for j in range(k - 1, -1, -1):
-                gravity += weight_g[j] * sin[j]
+                if load == 0.0:
+                    gravity += weight_g[j] * sin[j]
+                else:  # a downward tip force acts like weight below every joint
+                    gravity += (weight_g[j] + load * length[j]) * sin[j]
                 gauge = pabs[j] - p_atm
                 stiff = stiffness[b, j] * (1 + stiffening * gauge)
                 hist_theta = (4.0 * theta[j] - theta_prev[j]) / 3.0
