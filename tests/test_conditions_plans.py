@@ -188,3 +188,28 @@ def test_a_hold_refuses_the_simulators_options() -> None:
     rig.apply_condition(Condition({3: 1.0}, elastomer="gelatin"))
     with pytest.raises(InvalidInput, match="closed-loop hold simulates punctures and contact only"):
         rig.hold([10.0] * 7, 0.05)
+
+
+def test_every_condition_shown_in_the_simulator_docs_is_a_valid_block_condition() -> None:
+    docs = (Path(__file__).parents[1] / "docs" / "simulator.md").read_text("utf-8")
+    section = docs[docs.index("## 12. Conditions") :]
+    snippets, current = [], None
+    for line in section.splitlines():
+        if line.startswith("    condition:"):
+            current = [line[4:]]
+            snippets.append(current)
+        elif current is not None and line.startswith("      "):
+            current.append(line[4:])
+        else:
+            current = None
+    assert len(snippets) == 7
+    for text in snippets:
+        condition = yaml.safe_load("\n".join(text))["condition"]
+        plan = parse_plan(
+            {
+                "name": "docs",
+                "blocks": [{"condition": condition, "chambers": [3], "repetitions": 2}],
+            }
+        )
+        parsed = plan.blocks[0].condition
+        assert Condition.from_dict(parsed.to_dict()) == parsed  # as plan.yaml writes it

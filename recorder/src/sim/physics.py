@@ -10,6 +10,7 @@ same whatever batch it is simulated in.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -239,6 +240,8 @@ def _options(params: SimParams, condition: Condition, episode: Row, time_s: floa
     """The condition's options on one episode's drawn quantities (docs/simulator.md,
     "Conditions"): the elastomer relative to the profile's Ecoflex 00-50, the warmer
     air's faster flows, the object's shift and motion, the tip load, the IMU's mount."""
+    if not condition.simulator_only:  # most episodes: the same row every time
+        return _nominal_options(params.mechanics.segment_length_mm, k)
     ratios = condition.elastomer.ratios()
     gas_factor = 1.0
     if condition.temperature is not None:
@@ -271,6 +274,21 @@ def _options(params: SimParams, condition: Condition, episode: Row, time_s: floa
         out["wall_motion"] = np.array([1e-3 * motion.amplitude_mm, omega, omega * time_s])
     out.update(_imu_mount(params, condition, k))
     return out
+
+
+@functools.cache
+def _nominal_options(segment_length_mm: float, k: int) -> Row:
+    """`_options` of a condition without options (its arrays are only ever read)."""
+    lever = np.full(k, segment_length_mm * 1e-3)
+    return {
+        "segment_mass_factor": 1.0,
+        "stiffening_factor": 1.0,
+        "tip_force": np.zeros(4),
+        "wall_motion": np.zeros(3),
+        "imu_segment": k - 1,
+        "imu_lever": lever,
+        "imu_rotation": np.eye(3),
+    }
 
 
 def _imu_mount(params: SimParams, condition: Condition, k: int) -> Row:
