@@ -213,3 +213,22 @@ def test_every_condition_shown_in_the_simulator_docs_is_a_valid_block_condition(
         )
         parsed = plan.blocks[0].condition
         assert Condition.from_dict(parsed.to_dict()) == parsed  # as plan.yaml writes it
+
+
+def test_a_fit_leaves_out_episodes_under_the_simulators_options(tmp_path: Path) -> None:
+    from recorder_helpers import cli_output
+
+    from punctures.recorder.sim.fit.recordings import read_recordings
+
+    plan = f"""\
+name: fit-input
+protocol: {PROTOCOL}
+blocks:
+  - {{name: plain, chambers: [1, 2], repetitions: 4}}
+  - {{name: soft, condition: {{elastomer: ecoflex-00-10}}, chambers: [1, 2], repetitions: 2}}
+"""
+    out = tmp_path / "campaign"
+    code, _, err = cli_output(["record", str(write_plan(tmp_path, plan)), "--out", str(out)])
+    assert code == 0, err
+    recorded = read_recordings([out])
+    assert recorded.left_out == 4 and recorded.repetitions() == {1: 4, 2: 4}

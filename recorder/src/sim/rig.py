@@ -39,7 +39,9 @@ from punctures.validate import check_int, check_range
 if TYPE_CHECKING:
     from punctures.recorder.sim.profiles import RigProfile
 
-SIMULATOR_VERSION = "1.1.0"  # 1.1: the variation sources of docs/simulator.md section 5
+SIMULATOR_VERSION = (
+    "1.2.0"  # 1.1: the variation sources of section 5; 1.2: the conditions of section 12
+)
 MAX_SEED = 2**63 - 1
 DEFAULT_BATCH = 1024  # episodes integrated together: large enough to amortise numpy's overhead
 

@@ -3,8 +3,9 @@
 A fit compares the simulator with the rig on the same protocol and conditions, so it
 takes the episodes of one protocol with every chamber intact and the tip free (the
 `calibration` plan records only those; a paper campaign's punctured and contact
-episodes are left out and counted). Their IMU samples become SI traces of one length,
-their pressure samples (when recorded) kPa gauge of every chamber. Everything that makes
+episodes, and those under the simulator's options of docs/simulator.md section 12, are
+left out and counted). Their IMU samples become SI traces of one length, their pressure
+samples (when recorded) kPa gauge of every chamber. Everything that makes
 the episodes incomparable is refused here, before any simulation: another protocol or
 IMU configuration, episodes without their samples, too few repetitions of a chamber to
 estimate a spread.
@@ -49,7 +50,7 @@ class Recorded:
     pressure_rate_hz: float | None  # None: no pressure recorded
     pressure_kpa: np.ndarray | None  # (E, P, K) gauge, every chamber
     sources: tuple[str, ...]  # the files read
-    left_out: int  # punctured or contact episodes (another condition than the fit's)
+    left_out: int  # punctured, contact or simulator-option episodes (not the fit's condition)
     incomplete: int = 0  # episodes left out for missing samples
 
     @property
@@ -139,7 +140,9 @@ def _read_file(path: Path) -> tuple[list[_Episode], int]:
         if not ep.complete:
             continue
         labels = ep.labels
-        if labels["failed_chambers"] or labels["contact"]:
+        applied = json.loads(labels.get("condition_json") or "{}")
+        options = set(applied) - {"punctures", "contact"}  # the simulator's (section 12)
+        if labels["failed_chambers"] or labels["contact"] or options:
             skipped += 1
             continue
         protocol = Protocol.from_dict(json.loads(labels["protocol_json"]))
