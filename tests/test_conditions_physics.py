@@ -228,3 +228,17 @@ def test_imu_mounted_nearer_the_base_sees_less_tilt_and_less_motion():
     assert tilt[1] < tilt[0]  # a segment nearer the base is less bent from vertical
     swing = [np.ptp(raw.imu_force[0, 95:250, 0]) for raw in raws]
     assert swing[1] < swing[0]
+
+
+def test_episodes_of_several_elastomers_in_one_batch_are_as_each_alone():
+    grades = ["gelatin", "ecoflex-00-50", "ecoflex-00-10", "ecoflex-00-50"]
+    requests = [
+        EpisodeRequest(SHORT, c, Condition(elastomer=g))
+        for c, g in zip([1, 3, 5, 7], grades, strict=True)
+    ]
+    together = list(SimulatedRig(seed=5, batch_size=64).run_many(requests))
+    one_by_one = list(SimulatedRig(seed=5, batch_size=1).run_many(requests))
+    for a, b in zip(together, one_by_one, strict=True):
+        assert np.array_equal(a.imu.accel_counts, b.imu.accel_counts)
+        assert np.array_equal(a.imu.gyro_counts, b.imu.gyro_counts)
+    assert not np.array_equal(together[1].imu.accel_counts, together[3].imu.accel_counts)

@@ -181,27 +181,34 @@ class Integrator:
     def run(self, phys: BatchPhysics, protocol: Protocol, nominal_kpa: float) -> RawTraces:
         """The batch's traces; episodes of another elastomer than the profile's run on
         their own integrator (`variant`), each episode as it would alone."""
+        steps_per_ms = round(1.0 / self.params.dt_ms)
+        n_steps = round(protocol.duration_ms / self.params.dt_ms)
+        out = _Traces.empty(phys.p0_gauge_pa.shape, n_steps, n_steps // steps_per_ms)
         keys = np.stack([phys.segment_mass_factor, phys.stiffening_factor], axis=1)
         groups = np.unique(keys, axis=0)
         if len(groups) == 1:
-            return self.variant(*groups[0])._run(phys, protocol, nominal_kpa)
-        parts = []
+            self.variant(*groups[0])._run(phys, protocol, nominal_kpa, out, np.arange(phys.size))
+            return out.raw()
         for key in groups:
             rows = np.flatnonzero(np.all(keys == key, axis=1))
-            part = _take(phys, rows)
-            parts.append((rows, self.variant(*key)._run(part, protocol, nominal_kpa)))
-        return _scatter(parts, phys.size)
+            self.variant(*key)._run(_take(phys, rows), protocol, nominal_kpa, out, rows)
+        return out.raw()
 
-    def _run(self, phys: BatchPhysics, protocol: Protocol, nominal_kpa: float) -> RawTraces:
+    def _run(
+        self,
+        phys: BatchPhysics,
+        protocol: Protocol,
+        nominal_kpa: float,
+        out: _Traces,
+        rows: np.ndarray,
+    ) -> None:
+        """Integrate `phys` into the rows `rows` of `out`."""
         p = self.params
         steps_per_ms = round(1.0 / p.dt_ms)
-        n_steps = round(protocol.duration_ms / p.dt_ms)
-        n_imu = n_steps // steps_per_ms
         wall = self._wall(phys, nominal_kpa)
         state = self._initial_state(phys, wall)
         gas = _GasStep.for_batch(p, phys, protocol)
         bending = _BendingStep.for_batch(self.geo, p, phys, state, wall)
-        out = _Traces.empty(phys.p0_gauge_pa.shape, n_steps, n_imu)
         steploop.integrate(
             np.array([self.dt, steps_per_ms, *gas.scalars(), *bending.scalars()]),
             self.orifice.constants(),
@@ -236,8 +243,8 @@ class Integrator:
             out.tip_x_m,
             out.pressure_pa,
             out.force_n,
+            np.ascontiguousarray(rows, dtype=np.int64),
         )
-        return out.raw()
 
     def _wall(self, phys: BatchPhysics, nominal_kpa: float) -> np.ndarray:
         """The object sits where the tip of the intact actuator at nominal pressure would
@@ -452,18 +459,6 @@ def _take(phys: BatchPhysics, rows: np.ndarray) -> BatchPhysics:
     return BatchPhysics(
         **{f.name: getattr(phys, f.name)[rows] for f in dataclasses.fields(BatchPhysics)}
     )
-
-
-def _scatter(parts: list[tuple[np.ndarray, RawTraces]], size: int) -> RawTraces:
-    """One batch's traces from those of its groups of episodes (rows, traces)."""
-    out = {}
-    for f in dataclasses.fields(RawTraces):
-        first = getattr(parts[0][1], f.name)
-        full = np.empty((size, *first.shape[1:]), dtype=first.dtype)
-        for rows, raw in parts:
-            full[rows] = getattr(raw, f.name)
-        out[f.name] = full
-    return RawTraces(**out)
 
 
 def _diag(x: np.ndarray) -> np.ndarray:

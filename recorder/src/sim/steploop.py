@@ -132,8 +132,10 @@ def integrate(
     tip_x: np.ndarray,
     pressure: np.ndarray,
     force_n: np.ndarray,
+    rows: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Fill the (B, ...) output traces from the batch's start state.
+    """Fill the output traces from the batch's start state: episode b into row `rows[b]`
+    (a batch of several elastomers runs as one call per group, into one set of buffers).
 
     The IMU's ideal quantities are the tip's specific force (a - g, m/s^2) and angular
     rate (rad/s) in the sensor's frame: x along the bending direction, z along the last
@@ -157,7 +159,8 @@ def integrate(
     pump_free, stall_pa = scalars[6], scalars[7]
     pulsation, stroke_rad_s, stiffening = scalars[8], scalars[9], scalars[10]
     k_contact, c_contact, g, h = scalars[11], scalars[12], scalars[13], scalars[14]
-    n_batch, n_steps, k = pressure.shape
+    n_batch = test.shape[0]
+    _, n_steps, k = pressure.shape
     n_imu = tip_x.shape[1]
     pabs = np.empty(k)
     net = np.empty(k)
@@ -173,6 +176,7 @@ def integrate(
     product = np.empty(2 * k)
     new_omega = np.empty(k)
     for b in range(n_batch):
+        r = rows[b]
         i_test = test[b]
         supply = supply0[b]
         m_imu = imu_segment[b]
@@ -219,17 +223,17 @@ def integrate(
                 st = sin[m_imu]
                 ct = cos[m_imu]
                 fz = az + g
-                imu_force[b, s, 0] = ax * ct + fz * st
-                imu_force[b, s, 1] = 0.0
-                imu_force[b, s, 2] = -ax * st + fz * ct
-                imu_rate[b, s, 0] = 0.0
-                imu_rate[b, s, 1] = -phid
-                imu_rate[b, s, 2] = 0.0
-                tip_x[b, s] = x
+                imu_force[r, s, 0] = ax * ct + fz * st
+                imu_force[r, s, 1] = 0.0
+                imu_force[r, s, 2] = -ax * st + fz * ct
+                imu_rate[r, s, 0] = 0.0
+                imu_rate[r, s, 1] = -phid
+                imu_rate[r, s, 2] = 0.0
+                tip_x[r, s] = x
                 s += 1
                 next_sample += steps_per_ms
             for j in range(k):
-                pressure[b, n, j] = pabs[j] - p_atm
+                pressure[r, n, j] = pabs[j] - p_atm
 
             # 1. valves
             t = n * dt
@@ -283,7 +287,7 @@ def integrate(
             force = 0.0
             if depth > 0:
                 force = max(k_contact * depth + c_contact * speed, 0.0)
-            force_n[b, n] = force
+            force_n[r, n] = force
             gravity = 0.0
             for j in range(k - 1, -1, -1):
                 if load == 0.0:
