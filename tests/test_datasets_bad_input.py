@@ -248,7 +248,7 @@ def test_selection_null_selects_any_and_an_empty_list_is_refused() -> None:
     from punctures.errors import InvalidInput
 
     r = parse_recipe({"name": "r", "select": {"chambers": None, "labels": None}})
-    assert r.select.chambers == (1, 2, 3, 4, 5, 6, 7)
+    assert r.select.chambers is None  # any chamber of the recordings' actuator
     assert r.select.labels == ("working", "punctured")
     assert parse_recipe({"name": "r", "select": {"other_failed": []}}).select.other_failed == ()
     for field in ("chambers", "labels", "diameters_mm", "campaigns", "protocols"):

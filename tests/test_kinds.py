@@ -14,7 +14,7 @@ from punctures.datasets.recipes import Selection
 from punctures.errors import InvalidInput
 from punctures.recorder import messages as msg
 from punctures.recorder.conditions import Condition
-from punctures.recorder.kinds import CHAMBERS, N_CHAMBERS, VALVE_LABELS, Valve
+from punctures.recorder.kinds import CHAMBERS, MAX_CHAMBERS, N_CHAMBERS, VALVE_LABELS, Valve
 from punctures.recorder.protocols import SEVERITY, Protocol, ValveCommand
 from punctures.recorder.rig import EpisodeRequest
 from punctures.recorder.serial import codec
@@ -99,11 +99,15 @@ def test_the_chamber_count_is_the_firmware_s_and_drives_the_checks() -> None:
     assert re.search(rf"#define N_CHAMBERS {N_CHAMBERS}u\b", PROTOCOL_H.read_text())
     assert tuple(range(1, N_CHAMBERS + 1)) == CHAMBERS and len(CHAMBERS) == N_CHAMBERS
     assert Condition({N_CHAMBERS: 1.06}).failed_chambers == (N_CHAMBERS,)
-    with pytest.raises(InvalidInput, match=rf"\[1, {N_CHAMBERS}\]"):
-        Condition({N_CHAMBERS + 1: 1.06})
-    assert Selection().chambers == CHAMBERS
-    with pytest.raises(InvalidInput, match=rf"\[1, {N_CHAMBERS}\]"):
-        Selection(chambers=(N_CHAMBERS + 1,))
+    # conditions and selections hold any actuator's chambers; the rig refuses its missing ones
+    assert Condition({MAX_CHAMBERS: 1.06}).failed_chambers == (MAX_CHAMBERS,)
+    with pytest.raises(InvalidInput, match=rf"\[1, {MAX_CHAMBERS}\]"):
+        Condition({MAX_CHAMBERS + 1: 1.06})
+    assert Selection().chambers is None  # any chamber of the recording's actuator
+    with pytest.raises(InvalidInput, match=rf"\[1, {MAX_CHAMBERS}\]"):
+        Selection(chambers=(MAX_CHAMBERS + 1,))
+    with pytest.raises(InvalidInput, match=rf"has {N_CHAMBERS} chambers, 1 to {N_CHAMBERS}"):
+        SimulatedRig(seed=0).apply_condition(Condition({N_CHAMBERS + 1: 1.06}))
 
 
 def test_the_rig_and_its_streams_have_n_chambers() -> None:

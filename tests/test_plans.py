@@ -97,10 +97,14 @@ def test_default_prompt_names_the_needle() -> None:
         ),
         ({"blocks": [{"chambers": [1], "repetitions": -4}]}, "impossible"),
         ({"blocks": [{"chambers": [1], "repetitions": 2.5}]}, "whole number"),
-        ({"blocks": [{"chambers": [8], "repetitions": 1}]}, "chamber 8 does not exist"),
+        ({"blocks": [{"chambers": [13], "repetitions": 1}]}, "chamber 13 does not exist"),
         ({"blocks": [{"chambers": [1], "repetitions": {2: 3}}]}, "not in this block's chambers"),
         (
-            {"blocks": [{"chambers": [1], "repetitions": 1, "condition": {"punctures": {9: 1.0}}}]},
+            {
+                "blocks": [
+                    {"chambers": [1], "repetitions": 1, "condition": {"punctures": {13: 1.0}}}
+                ]
+            },
             "blocks[0].condition.punctures",
         ),
         ({"order": "random"}, "order: 'random' is not one of"),
@@ -157,9 +161,9 @@ def test_every_chamber_is_accepted_and_messages_name_the_range() -> None:
     assert [e.chamber for e in plan.episodes()] == list(CHAMBERS)
     # the words people read stay those of a seven-chamber actuator
     for block, named in (
-        ({"chambers": [], "repetitions": 1}, "expected at least one chamber, 1 to 7"),
-        ({"repetitions": 1}, "list the chambers to perturb (1 to 7)"),
-        ({"chambers": ["x"], "repetitions": 1}, "'x' is not a chamber number (1 to 7)"),
+        ({"chambers": [], "repetitions": 1}, "expected at least one chamber, 1 to 12"),
+        ({"repetitions": 1}, "list the chambers to perturb (1 to 12)"),
+        ({"chambers": ["x"], "repetitions": 1}, "'x' is not a chamber number (1 to 12)"),
     ):
         with pytest.raises(PlanError) as err:
             parse_plan({"name": "p", "blocks": [block]})

@@ -1,7 +1,8 @@
-"""The online diagnosis (paper, section IV-C): sweep the seven chambers, decide per chamber.
+"""The online diagnosis (paper, section IV-C): sweep every chamber, decide per chamber.
 
 A sweep pre-inflates the actuator, runs the localisation protocol (20 ms inflation,
-500 ms, 20 ms deflation) on chambers 1 to 7 in turn, scores the seven episodes with one
+500 ms, 20 ms deflation) on each of its chambers in turn (1 to 7 on the paper's
+actuator, as many as the rig has), scores the episodes with one
 detector (default `response-ratio`, the best deployable one on the simulator) and, for
 every chamber found punctured, scores its severity. Chambers with a severity below the
 limit (0.3, the paper's) keep working; the others are excluded from actuation.
@@ -41,7 +42,6 @@ from punctures.pipeline.kinds import DetectorKind
 from punctures.pipeline.model_store import ModelSet
 from punctures.recorder.campaign_recorder import record_episodes
 from punctures.recorder.conditions import Condition
-from punctures.recorder.kinds import N_CHAMBERS
 from punctures.recorder.plans import Plan, parse_plan
 from punctures.recorder.protocols import LOCALISATION, Protocol
 from punctures.recorder.rig import EpisodeRequest, Rig, RigDescription
@@ -137,10 +137,6 @@ def check_compatible(models: ModelSet, rig: RigDescription, detector: str) -> No
             f"trained on IMU data at {rate:g} Hz but the rig records at {rig.imu.rate_hz:g} Hz; "
             "train models on recordings of this rig's configuration",
         )
-    if rig.n_chambers != N_CHAMBERS:
-        raise InvalidInput(
-            "--rig", f"the sweep needs a {N_CHAMBERS}-chamber rig, this one has {rig.n_chambers}"
-        )
     models.detector(detector)  # refuses an unknown key, naming the ones there are
 
 
@@ -150,7 +146,7 @@ def sweep_protocol(rig: RigDescription) -> Protocol:
 
 
 def run_sweep(rig: Rig, condition: Condition, protocol: Protocol) -> list[EpisodeStream]:
-    """Pre-inflate, then perturb chambers 1..7 one after the other."""
+    """Pre-inflate, then perturb every chamber of the rig's actuator, base to tip."""
     rig.pre_inflate()
     n = rig.describe().n_chambers
     return list(rig.run_many([EpisodeRequest(protocol, c, condition) for c in range(1, n + 1)]))
@@ -181,7 +177,7 @@ def diagnose_streams(
     severity_source: str = "auto",
     severity_limit: float = SEVERITY_LIMIT,
 ) -> Diagnosis:
-    """Score a sweep's seven episodes and decide keep / exclude per chamber."""
+    """Score a sweep's episodes (one per chamber) and decide keep / exclude per chamber."""
     source = resolve_source(severity_source, models, streams)
     start = time.perf_counter()
     episodes = from_streams(streams, name="sweep")
@@ -257,7 +253,8 @@ def sweep_plan(condition: Condition, protocol: Protocol, chambers: Sequence[int]
     return parse_plan(
         {
             "name": "diagnosis-sweep",
-            "description": "Online diagnosis: the localisation protocol on chambers 1..7",
+            "description": "Online diagnosis: the localisation protocol on chambers "
+            f"1..{max(chambers)}",
             "protocol": protocol.to_dict(),
             "order": "sequential",
             "blocks": [

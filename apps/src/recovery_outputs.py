@@ -18,7 +18,6 @@ from punctures.apps.recovery import RecoveryResult
 from punctures.recorder.campaign_dir import rig_identity
 from punctures.recorder.campaign_recorder import SessionFacts, write_session
 from punctures.recorder.hold import EventKind
-from punctures.recorder.kinds import N_CHAMBERS
 from punctures.yamlio import dump_yaml
 
 # Events the plot marks with a vertical line: the failure and the controller's verdict.
@@ -112,7 +111,8 @@ def plot(result: RecoveryResult, path: Path) -> None:
         result.f_ref_n - cfg.eps_th_n, result.f_ref_n + cfg.eps_th_n, color="0.9", label="± eps_th"
     )
     colors = plt.get_cmap("tab10")
-    for c in range(N_CHAMBERS):
+    n_chambers = tl.holds[0].pressure.kpa.shape[1] if tl.holds else 0
+    for c in range(n_chambers):
         for j, h in enumerate(tl.holds):
             ax_p.plot(
                 (h.pressure.t_ns - t0) * 1e-9,

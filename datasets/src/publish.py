@@ -30,7 +30,6 @@ from punctures.datasets.catalog import Catalog, DatasetEntry, sha256_file, verif
 from punctures.datasets.hf_features import features_of_metadata, yaml_features
 from punctures.datasets.split_format import FORMAT_VERSION, UNITS
 from punctures.errors import DamagedData
-from punctures.recorder.kinds import N_CHAMBERS
 from punctures.validate import check_output_dir
 from punctures.yamlio import dump_yaml
 
@@ -38,7 +37,7 @@ COLUMN_MEANINGS = {
     "episode_id": "unique within the dataset: `<campaign>/<session file stem>/<index>`",
     "campaign": "the campaign (plan) the episode was recorded in",
     "protocol": "perturbation protocol (`localisation`, `severity`)",
-    "chamber": f"chamber under test, 1-{N_CHAMBERS}",
+    "chamber": "chamber under test, from 1 at the base (1-7 on the paper's actuator)",
     "label": "class index of the chamber under test: 0 `working`, 1 `punctured` (a Hugging Face `ClassLabel`)",
     "is_punctured": '`label == "punctured"`',
     "diameter_mm": "puncture diameter of the chamber under test, 0 for none",
@@ -66,7 +65,7 @@ COLUMN_MEANINGS = {
     "valve_kind": "`inlet` or `exhaust`",
     "valve_open": "true when the valve opened",
     "pressure_t_s": "pressure sample times, whole episode (null when not recorded)",
-    "pressure_kpa": f"gauge pressure, one inner list of {N_CHAMBERS} chambers per sample (null when not recorded)",
+    "pressure_kpa": "gauge pressure, one inner list of every chamber per sample (null when not recorded)",
     "force_t_s": "tip-force sample times, whole episode (null when not recorded)",
     "force_n": "tip force (null when not recorded)",
 }

@@ -36,10 +36,15 @@ from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
 from punctures.recorder import units
 from punctures.recorder.campaign_dir import session_files
-from punctures.recorder.kinds import N_CHAMBERS, VALVE_LABELS
+from punctures.recorder.kinds import VALVE_LABELS
 from punctures.recorder.mcap_scan import ChannelMessages, McapStream
 from punctures.recorder.payloads import decode_fixed, layout_of
-from punctures.recorder.session_reader import COUNT_FIELDS, LABEL_FIELDS, version_problem
+from punctures.recorder.session_reader import (
+    COUNT_FIELDS,
+    LABEL_FIELDS,
+    recording_chambers,
+    version_problem,
+)
 from punctures.yamlio import load_yaml
 
 RATE_TOLERANCE = 0.02
@@ -304,7 +309,12 @@ def read_session(path: Path, report: ReadReport, source: str) -> Iterator[Episod
             done.add(eid)
             acc.end = b
             ep, reason = _finish(
-                acc, session, facts.channels, source, episode_name(eid, acc.labels)
+                acc,
+                session,
+                facts.channels,
+                source,
+                episode_name(eid, acc.labels),
+                recording_chambers(facts.metadata),
             )
             if ep is None:
                 leave_out(eid, acc.labels, reason)
@@ -367,7 +377,7 @@ def _joined(acc: _Acc, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray] |
 
 
 def _finish(
-    acc: _Acc, session: dict[str, str], channels: dict, source: str, name: str
+    acc: _Acc, session: dict[str, str], channels: dict, source: str, name: str, n_chambers: int
 ) -> tuple[Episode | None, str]:
     """Validate a closed episode and build it; (None, reason) when it is left out."""
     end, labels = acc.end or {}, acc.labels
@@ -377,7 +387,7 @@ def _finish(
     changed = [k for k in LABEL_FIELDS if end.get(k) != labels[k]]
     if changed:
         return None, f"labels differ between its begin and end: {', '.join(changed)}"
-    bad = _label_problems(labels)
+    bad = _label_problems(labels, n_chambers)
     if bad:
         return None, "labels missing or invalid: " + "; ".join(bad)
     joined = {kind: _joined(acc, kind) for kind in _COUNT_OF}
@@ -439,12 +449,13 @@ def _finish(
     return ep, ""
 
 
-def _label_problems(labels: dict[str, Any]) -> list[str]:
+def _label_problems(labels: dict[str, Any], n_chambers: int) -> list[str]:
+    """What is wrong with an episode's labels (`n_chambers`: its recording's actuator)."""
     out = []
     if labels.get("state") not in STATES:
         out.append(f"state {labels.get('state')!r} is not working or punctured")
-    if not 1 <= int(labels.get("chamber", 0)) <= N_CHAMBERS:
-        out.append(f"chamber {labels.get('chamber')!r} is not 1 to {N_CHAMBERS}")
+    if not 1 <= int(labels.get("chamber", 0)) <= n_chambers:
+        out.append(f"chamber {labels.get('chamber')!r} is not 1 to {n_chambers}")
     if not labels.get("protocol"):
         out.append("no protocol")
     if not labels.get("end_ns", 0) > labels.get("start_ns", 0):

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from punctures.errors import InvalidInput
-from punctures.recorder.kinds import CHAMBERS, N_CHAMBERS
+from punctures.recorder.kinds import MAX_CHAMBERS
 from punctures.validate import check_int, check_range, from_mapping
 from punctures.yamlio import load_yaml
 
@@ -70,7 +70,7 @@ class Selection:
     means "no other chamber punctured"."""
 
     protocols: tuple[str, ...] | None = ()  # () or null: any
-    chambers: tuple[int, ...] | None = CHAMBERS
+    chambers: tuple[int, ...] | None = None  # null: any chamber of the recording's actuator
     labels: tuple[str, ...] | None = ("working", "punctured")
     contact: bool | None = None
     # chambers punctured besides the one under test: [] none, [3, 5] exactly these,
@@ -86,12 +86,11 @@ class Selection:
             set_(self, "protocols", ())
         elif self.protocols != ():
             set_(self, "protocols", _nonempty("protocols", self.protocols, str))
-        chambers = CHAMBERS
         if self.chambers is not None:
             chambers = _nonempty("chambers", self.chambers, int)
-        for c in chambers:
-            check_int("chambers", c, 1, N_CHAMBERS)
-        set_(self, "chambers", chambers)
+            for c in chambers:
+                check_int("chambers", c, 1, MAX_CHAMBERS)
+            set_(self, "chambers", chambers)
         labels = ("working", "punctured")
         if self.labels is not None:
             labels = _nonempty("labels", self.labels, str, labels)
@@ -101,7 +100,7 @@ class Selection:
         if self.other_failed is not None:
             other = _tuple("other_failed", self.other_failed, int)
             for c in other:
-                check_int("other_failed", c, 1, N_CHAMBERS)
+                check_int("other_failed", c, 1, MAX_CHAMBERS)
             set_(self, "other_failed", tuple(sorted(other)))
         if self.diameters_mm is not None:
             ds = _nonempty("diameters_mm", self.diameters_mm, float)
@@ -114,11 +113,13 @@ class Selection:
             check_range("imu_rate_hz", self.imu_rate_hz, 0.0, 100_000.0, low_inclusive=False)
 
     def matches(self, labels: dict[str, Any], rate_hz: float) -> bool:
-        assert self.chambers is not None and self.labels is not None  # set by __post_init__
+        assert self.labels is not None  # set by __post_init__
         chamber = int(labels["chamber"])
         if self.protocols and labels["protocol"] not in self.protocols:
             return False
-        if chamber not in self.chambers or labels["state"] not in self.labels:
+        if self.chambers is not None and chamber not in self.chambers:
+            return False
+        if labels["state"] not in self.labels:
             return False
         if self.contact is not None and bool(labels["contact"]) != self.contact:
             return False

@@ -50,7 +50,11 @@ def describe(rig: str = RIG, seed: int = SEED, json: bool = JSON) -> None:
 
 @app.command()
 def run(
-    chamber: int = typer.Option(..., "--chamber", help=f"Chamber under test, 1 to {N_CHAMBERS}."),
+    chamber: int = typer.Option(
+        ...,
+        "--chamber",
+        help=f"Chamber under test, 1 to the rig's chamber count ({N_CHAMBERS} on the paper's).",
+    ),
     protocol: str = typer.Option(
         "localisation", "--protocol", help="Built-in name or a YAML file."
     ),
@@ -69,8 +73,12 @@ def run(
 
     proto = load_protocol(protocol, parse_settings(settings))
     condition = condition_from_options(puncture, contact)
-    chamber = check_chamber("--chamber", chamber)
+    check_chamber("--chamber", chamber)  # before a serial rig is opened: a number at all
     with open_rig(rig, seed=seed) as r:
+        n_chambers = r.describe().n_chambers
+        chamber = check_chamber("--chamber", chamber, n_chambers)
+        for c in condition.failed_chambers:
+            check_chamber("--puncture chamber", c, n_chambers)
         r.apply_condition(condition)
         r.pre_inflate()
         stream = r.run(proto, chamber)

@@ -91,13 +91,16 @@ def identity_of(plan: Plan, seed: int, rig: str) -> Identity:
 def rig_identity(name: str, plan_sha256: str, seed: int, rig: str, episodes: int) -> Identity:
     """The identity of a campaign on the rig `--rig rig`. Every spec of the simulated rig
     is the rig `sim` with its profile (name and file sha256), so `sim` and
-    `sim:profile=uncalibrated` are the same campaign, and two profiles two campaigns."""
-    from punctures.recorder.rigs import SIM, rig_profile
+    `sim:profile=uncalibrated` are the same campaign, and two profiles two campaigns; a
+    spec that changes the profile's chamber count is the rig `sim:chambers=N`."""
+    from punctures.recorder.rigs import rig_profile, sim_spec
 
-    profile = rig_profile(rig)
-    if profile is None:
+    profile, spec = rig_profile(rig), sim_spec(rig)
+    if profile is None or spec is None:
         return Identity(name, plan_sha256, seed, rig, episodes)
-    return Identity(name, plan_sha256, seed, SIM, episodes, profile.name, profile.sha256)
+    return Identity(
+        name, plan_sha256, seed, spec.identity_rig, episodes, profile.name, profile.sha256
+    )
 
 
 def session_files(folder: Path, depth: int | None = 0) -> list[Path]:

@@ -23,7 +23,8 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder.campaign_dir import MANIFEST, read_manifest, session_files
-from punctures.recorder.session_reader import SessionRead, read_session
+from punctures.recorder.kinds import N_CHAMBERS
+from punctures.recorder.session_reader import SessionRead, read_session, recording_chambers
 
 # the plan name of a campaign folder written by `datasets import-csv`: import-csv:MAPPING
 IMPORTED_PLAN_PREFIX = "import-csv:"
@@ -52,6 +53,7 @@ class FileReport:
     problems: list[str] = field(default_factory=list)  # damage found in this file
     rig_profile: str = ""  # the simulated rig's profile and its sha256 (session metadata)
     rig_profile_sha256: str = ""
+    chambers: int = N_CHAMBERS  # the actuator's chamber count (the rig description's)
 
 
 @dataclass
@@ -172,6 +174,7 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
                 )
     incomplete: dict[int, str] = {}
     flagged: dict[int, str] = {}
+    n_chambers = recording_chambers(scan.metadata)
     for e in s.episodes:
         if e.end is None:
             incomplete[e.episode_id] = "no closing boundary (cut while recording)"
@@ -199,6 +202,7 @@ def check_file(path: Path) -> tuple[FileReport, SessionRead]:
     session = scan.metadata.get(fmt.METADATA_SESSION) or {}
     report.rig_profile = session.get("rig_profile", "")
     report.rig_profile_sha256 = session.get("rig_profile_sha256", "")
+    report.chambers = n_chambers
     return report, s
 
 
@@ -341,6 +345,7 @@ def format_report(r: CheckReport) -> str:
         lines.append(f"{Path(f.file).name}: {state}")
         if f.rig_profile:
             lines.append(f"  rig profile: {f.rig_profile} (sha256 {f.rig_profile_sha256})")
+        lines.append(f"  actuator: {f.chambers} chambers")
         lines.append(
             f"  episodes: {len(f.episodes_complete)} complete, {len(f.episodes_incomplete)} incomplete"
             + (f" (ids {id_ranges(f.episodes_complete)})" if f.episodes_complete else "")

@@ -22,7 +22,7 @@ from punctures.recorder.condition_options import (
     TipLoad,
     option_dict,
 )
-from punctures.recorder.kinds import N_CHAMBERS
+from punctures.recorder.kinds import MAX_CHAMBERS
 from punctures.recorder.materials import PROFILE_ELASTOMER, Elastomer
 from punctures.validate import check_int, check_range, from_mapping
 
@@ -40,8 +40,9 @@ OPTIONS: dict[str, type] = {
 MAX_DIAMETER_MM = 5.0
 
 
-def check_chamber(field_name: str, chamber: Any, n_chambers: int = N_CHAMBERS) -> int:
-    """A chamber number, 1 to n_chambers as in the paper's Fig. 2."""
+def check_chamber(field_name: str, chamber: Any, n_chambers: int = MAX_CHAMBERS) -> int:
+    """A chamber number, 1 to n_chambers as in the paper's Fig. 2 (by default any
+    actuator's: the rig a condition is applied on refuses chambers it does not have)."""
     return check_int(field_name, chamber, 1, n_chambers)
 
 

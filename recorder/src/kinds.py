@@ -13,10 +13,24 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 
 N_CHAMBERS = 7
-"""Chambers of the actuator, numbered 1 to N_CHAMBERS as in the paper (Fig. 2)."""
+"""The paper's actuator (Fig. 2) and the serial rig's firmware have seven chambers: the
+default count. An actuator's own count is its rig's (`RigDescription.n_chambers`, the
+simulated rig's `mechanics.chambers`), written into every recording; code that handles
+recordings follows the recording's count, never this constant."""
 
-CHAMBERS: tuple[int, ...] = tuple(range(1, N_CHAMBERS + 1))
-"""Every chamber number, base to tip."""
+MAX_CHAMBERS = 12
+"""The most chambers an actuator may have: the simulated rig's physical range
+(`mechanics.chambers`, docs/simulator.md section 6). Plans and conditions accept chambers
+1 to MAX_CHAMBERS; the rig they run on refuses the ones it does not have."""
+
+
+def chamber_numbers(n_chambers: int = N_CHAMBERS) -> tuple[int, ...]:
+    """Every chamber number of an `n_chambers` actuator, base to tip, as in Fig. 2."""
+    return tuple(range(1, n_chambers + 1))
+
+
+CHAMBERS: tuple[int, ...] = chamber_numbers(N_CHAMBERS)
+"""Every chamber number of the paper's seven-chamber actuator, base to tip."""
 
 
 class Valve(IntEnum):

@@ -39,7 +39,7 @@ from typing import Any
 
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import Condition
-from punctures.recorder.kinds import N_CHAMBERS
+from punctures.recorder.kinds import MAX_CHAMBERS
 from punctures.recorder.protocols import Protocol, get_protocol
 from punctures.validate import check_int
 from punctures.yamlio import dump_yaml, load_yaml
@@ -128,6 +128,25 @@ class Plan:
             for b in self.blocks
         )
         return Plan(self.name, self.description, self.order, self.shuffle_seed, blocks, self.source)
+
+    def check_actuator(self, n_chambers: int, rig: str) -> Plan:
+        """This plan, when every chamber it perturbs or punctures is one of the
+        `n_chambers` of the rig `rig` it is about to run on; else `PlanError` naming the
+        block and the rig's count, before anything is recorded."""
+        problems = []
+        for i, block in enumerate(self.blocks):
+            punctured = block.condition.failed_chambers if block.condition else ()
+            for field_name, chambers in (("chambers", block.chambers), ("condition", punctured)):
+                missing = [str(c) for c in chambers if c > n_chambers]
+                if missing:
+                    problems.append(
+                        f"blocks[{i}].{field_name}: chamber {', '.join(missing)} does not exist "
+                        f"on the rig {rig}, whose actuator has {n_chambers} chambers "
+                        f"(1 to {n_chambers})"
+                    )
+        if problems:
+            raise PlanError(self.source or self.name, problems)
+        return self
 
     @property
     def open_conditions(self) -> int:
@@ -226,14 +245,14 @@ def default_prompt(condition: Condition) -> str:
 def _chambers(value: Any, where: str) -> tuple[int, ...]:
     items = value if isinstance(value, list) else [value]
     if not items:
-        raise InvalidInput(where, f"expected at least one chamber, 1 to {N_CHAMBERS}")
+        raise InvalidInput(where, f"expected at least one chamber, 1 to {MAX_CHAMBERS}")
     out: list[int] = []
     for item in items:
         if isinstance(item, bool) or not isinstance(item, int):
-            raise InvalidInput(where, f"{item!r} is not a chamber number (1 to {N_CHAMBERS})")
-        if not 1 <= item <= N_CHAMBERS:
+            raise InvalidInput(where, f"{item!r} is not a chamber number (1 to {MAX_CHAMBERS})")
+        if not 1 <= item <= MAX_CHAMBERS:
             raise InvalidInput(
-                where, f"chamber {item} does not exist; the actuator has chambers 1 to {N_CHAMBERS}"
+                where, f"chamber {item} does not exist; an actuator has at most {MAX_CHAMBERS}"
             )
         if item in out:
             raise InvalidInput(where, f"chamber {item} is listed twice")
@@ -355,7 +374,7 @@ def _block(
     chambers = None
     if "chambers" not in raw:
         problems.append(
-            f"{where}.chambers: missing; list the chambers to perturb (1 to {N_CHAMBERS})"
+            f"{where}.chambers: missing; list the chambers to perturb (1 to {MAX_CHAMBERS})"
         )
     else:
         chambers = _guard(problems, _chambers, raw["chambers"], f"{where}.chambers")

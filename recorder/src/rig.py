@@ -192,10 +192,31 @@ class Rig(ABC):
         """Close every valve, stop the pump, release the port."""
 
     def check_chamber(self, chamber: int) -> int:
-        return check_chamber("chamber", chamber, self.describe().n_chambers)
+        """`chamber` when this rig's actuator has it, else one error naming its count."""
+        check_chamber("chamber", chamber)
+        return chamber_on_rig("chamber", chamber, self.describe())
+
+    def check_condition(self, condition: Condition) -> Condition:
+        """`condition` when every chamber it punctures is one this rig's actuator has."""
+        for chamber in condition.failed_chambers:
+            chamber_on_rig("punctures.chamber", chamber, self.describe())
+        return condition
 
     def __enter__(self) -> Rig:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def chamber_on_rig(where: str, chamber: int, rig: RigDescription) -> int:
+    """`chamber` when the actuator of `rig` has it; else `InvalidInput` at `where` naming
+    the rig's chamber count (chamber 8 on a seven-chamber rig, for example)."""
+    n = rig.n_chambers
+    if not 1 <= chamber <= n:
+        raise InvalidInput(
+            where,
+            f"chamber {chamber} does not exist on this rig: its actuator ({rig.kind} rig "
+            f"{rig.rig_id}) has {n} chambers, 1 to {n}",
+        )
+    return chamber

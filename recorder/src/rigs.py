@@ -3,11 +3,14 @@
 
     sim                          the simulated rig, built-in profile `uncalibrated`
     sim:profile=NAME|FILE        the simulated rig on a rig profile (docs/simulator.md)
+    sim:profile=NAME,chambers=N  that profile's actuator with N chambers (sim:chambers=N:
+                                 the built-in profile's)
     serial:PORT[?options]        the Arduino rig
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from punctures.errors import InvalidInput
@@ -22,34 +25,98 @@ CAMPAIGN_BATCH = 256
 REALTIME_BATCH = 4
 SIM = "sim"
 PROFILE_OPTION = "profile="
-RIG_HELP = "'sim', 'sim:profile=NAME|FILE' (a rig profile) or 'serial:PORT'."
+CHAMBERS_OPTION = "chambers="
+RIG_HELP = (
+    "'sim', 'sim:profile=NAME|FILE' (a rig profile), 'sim:profile=NAME,chambers=N' "
+    "(that profile's actuator with N chambers) or 'serial:PORT'."
+)
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """A simulated-rig spec taken apart: the profile it names and, when it overrides the
+    profile's chamber count (`chambers=N`), that count."""
+
+    profile: str
+    chambers: int | None = None
+
+    @property
+    def identity_rig(self) -> str:
+        """The rig a campaign's identity names beside the profile: `sim`, or
+        `sim:chambers=N` when the spec changes the profile's actuator."""
+        return SIM if self.chambers is None else f"{SIM}:{CHAMBERS_OPTION}{self.chambers}"
+
+
+def sim_spec(spec: str) -> SimSpec | None:
+    """`sim`, `sim:profile=P`, `sim:chambers=N`, `sim:profile=P,chambers=N` taken apart
+    (None when `spec` is not a simulated rig); a bad option is refused."""
+    from punctures.recorder.sim.profiles import DEFAULT_PROFILE
+
+    if spec == SIM:
+        return SimSpec(DEFAULT_PROFILE)
+    if not spec.startswith(SIM + ":"):
+        return None
+    profile, chambers = DEFAULT_PROFILE, None
+    seen: set[str] = set()
+    for option in spec[len(SIM) + 1 :].split(","):
+        key = option.partition("=")[0]
+        if key in seen:
+            raise InvalidInput("--rig", f"{spec!r}: {key} is given twice")
+        seen.add(key)
+        if option.startswith(PROFILE_OPTION) and len(option) > len(PROFILE_OPTION):
+            profile = option[len(PROFILE_OPTION) :]
+        elif option.startswith(CHAMBERS_OPTION):
+            chambers = _chambers(spec, option[len(CHAMBERS_OPTION) :])
+        else:
+            raise InvalidInput(
+                "--rig",
+                f"{spec!r}: the simulated rig takes profile=NAME|FILE and chambers=N "
+                "(comma-separated), for example sim:profile=paper-calibrated,chambers=9",
+            )
+    return SimSpec(profile, chambers)
+
+
+def _chambers(spec: str, value: str) -> int:
+    """The `chambers=N` of a spec, in the physical range of `mechanics.chambers`."""
+    from punctures.recorder.sim.params import MechanicalParams, physical_range
+
+    rng = physical_range(MechanicalParams, "chambers")
+    if not value.isdigit() or not rng.low <= int(value) <= rng.high:
+        raise InvalidInput(
+            "--rig chambers",
+            f"{spec!r}: {value!r} is not a chamber count from {rng.low:g} to {rng.high:g}",
+        )
+    return int(value)
 
 
 def sim_profile_name(spec: str) -> str | None:
     """The profile a simulated-rig spec names (the default one for plain `sim`), or None
     when `spec` is not a simulated rig."""
-    from punctures.recorder.sim.profiles import DEFAULT_PROFILE
-
-    if spec == SIM:
-        return DEFAULT_PROFILE
-    if not spec.startswith(SIM + ":"):
-        return None
-    option = spec[len(SIM) + 1 :]
-    if not option.startswith(PROFILE_OPTION) or len(option) == len(PROFILE_OPTION):
-        raise InvalidInput(
-            "--rig", f"{spec!r}: the simulated rig takes one option, profile=NAME|FILE"
-        )
-    return option[len(PROFILE_OPTION) :]
+    parsed = sim_spec(spec)
+    return None if parsed is None else parsed.profile
 
 
 def rig_profile(spec: str) -> RigProfile | None:
-    """The rig profile of a simulated-rig spec, loaded and checked; None for other rigs."""
-    name = sim_profile_name(spec)
-    if name is None:
+    """The rig profile of a simulated-rig spec, loaded and checked, with the spec's
+    chamber count when it gives one; None for other rigs."""
+    parsed = sim_spec(spec)
+    if parsed is None:
         return None
-    from punctures.recorder.sim.profiles import load_profile
+    from punctures.recorder.sim.profiles import load_profile, with_chambers
 
-    return load_profile(name)
+    profile = load_profile(parsed.profile)
+    return profile if parsed.chambers is None else with_chambers(profile, parsed.chambers)
+
+
+def rig_chambers(spec: str, device: Rig | None = None) -> int:
+    """The chamber count of the rig `spec` names: the simulated rig's from its profile
+    (and `chambers=N`), without opening it; any other from the opened `device`."""
+    profile = rig_profile(spec)
+    if profile is not None:
+        return profile.params.mechanics.chambers
+    if device is None:
+        raise ValueError(f"{spec!r}: open the rig to learn its chamber count")
+    return device.describe().n_chambers
 
 
 def campaign_rig(spec: str, description: RigDescription | None = None) -> str:
@@ -117,6 +184,6 @@ def open_rig(
         return SerialRig(parse_spec(spec), seed=seed)
     raise InvalidInput(
         "--rig",
-        f"{spec!r} is not 'sim', 'sim:profile=NAME|FILE' or 'serial:PORT' "
+        f"{spec!r} is not 'sim', 'sim:profile=NAME|FILE[,chambers=N]' or 'serial:PORT' "
         "(for example serial:/dev/ttyACM0)",
     )

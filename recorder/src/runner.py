@@ -29,7 +29,7 @@ from punctures.recorder.campaign_recorder import CampaignRecorder
 from punctures.recorder.plans import Plan, PlannedEpisode
 from punctures.recorder.realtime import realtime_section
 from punctures.recorder.rig import EpisodeRequest, Rig
-from punctures.recorder.rigs import campaign_rig, is_simulated, open_rig
+from punctures.recorder.rigs import campaign_rig, is_simulated, open_rig, rig_chambers
 from punctures.recorder.session import Pacer, PaceStats
 
 
@@ -134,6 +134,7 @@ def record_campaign(
     with contextlib.ExitStack() as stack:
         if device is not None:
             stack.callback(device.close)
+        plan.check_actuator(rig_chambers(rig_spec, device), repr(rig_spec))
         campaign = stack.enter_context(
             CampaignRecorder(
                 out,

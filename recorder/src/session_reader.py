@@ -16,7 +16,7 @@ import numpy as np
 
 from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
-from punctures.recorder.kinds import ProblemKind, ScanProblem
+from punctures.recorder.kinds import MAX_CHAMBERS, N_CHAMBERS, ProblemKind, ScanProblem
 from punctures.recorder.mcap_scan import ChannelMessages, McapScan, scan_mcap
 from punctures.recorder.payloads import decode_channel, undecodable
 
@@ -109,6 +109,18 @@ def version_problem(session: dict[str, str]) -> ScanProblem | None:
     )
 
 
+def recording_chambers(metadata: dict[str, dict[str, str]]) -> int:
+    """The chamber count of the actuator a recording was made on (a scan's metadata):
+    its rig description's `n_chambers`; seven when the file names none (a cut file whose
+    metadata was lost, or one written by another tool)."""
+    try:
+        rig = json.loads(metadata[fmt.METADATA_RIG]["description_json"])
+        n = rig.get("n_chambers", N_CHAMBERS)
+    except (KeyError, ValueError, AttributeError):
+        return N_CHAMBERS
+    return n if isinstance(n, int) and 1 <= n <= MAX_CHAMBERS else N_CHAMBERS
+
+
 def read_session(path: str | Path) -> SessionRead:
     """Read a session file, whole or truncated, and pair its episode boundaries.
 
@@ -150,6 +162,12 @@ def read_session(path: str | Path) -> SessionRead:
                         ep.problems.append(
                             f"labels differ between its begin and end: {', '.join(changed)}"
                         )
+    n_chambers = recording_chambers(scan.metadata)
+    for ep in episodes.values():
+        if not 1 <= int(ep.labels["chamber"]) <= n_chambers:
+            ep.problems.append(
+                f"chamber {ep.labels['chamber']} is not one of the actuator's {n_chambers}"
+            )
     # count what each closed episode holds, by log time within [start, end]
     times = {}
     for topic in set(TOPIC_OF_COUNT.values()):

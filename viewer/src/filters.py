@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from punctures.errors import InvalidInput
-from punctures.recorder.kinds import N_CHAMBERS
+from punctures.recorder.kinds import MAX_CHAMBERS
 from punctures.viewer.model import Episode
 
 DIAMETER_TOLERANCE_MM = 1e-3
@@ -74,10 +74,11 @@ class EpisodeFilter:
         return not self.episodes or any(key == e or key.endswith("/" + e) for e in self.episodes)
 
 
-def check_filter(flt: EpisodeFilter) -> EpisodeFilter:
+def check_filter(flt: EpisodeFilter, n_chambers: int = MAX_CHAMBERS) -> EpisodeFilter:
+    """`flt` when its values can select something (`n_chambers`: the source's actuator)."""
     for c in flt.chambers:
-        if not 1 <= c <= N_CHAMBERS:
-            raise InvalidInput("--chamber", f"{c} is not a chamber; chambers are 1 to {N_CHAMBERS}")
+        if not 1 <= c <= n_chambers:
+            raise InvalidInput("--chamber", f"{c} is not a chamber; chambers are 1 to {n_chambers}")
     for d in flt.diameters_mm:
         if d < 0:
             raise InvalidInput("--diameter", f"{d:g} mm is negative; 0 means no puncture")

@@ -19,9 +19,8 @@ from punctures.recorder import mcap_format as fmt
 from punctures.recorder import messages as msg
 from punctures.recorder import units
 from punctures.recorder.campaign_dir import session_files
-from punctures.recorder.kinds import N_CHAMBERS
-from punctures.recorder.payloads import decode_fixed
-from punctures.recorder.session_reader import SessionRead, read_session
+from punctures.recorder.payloads import decode_fixed, layout_of
+from punctures.recorder.session_reader import SessionRead, read_session, recording_chambers
 from punctures.viewer.model import Episode
 
 VALVE_KIND_OF_ENUM = {n: v.label for v, n in msg.VALVE_PROTO.items()}
@@ -102,8 +101,10 @@ def _episodes(session: SessionRead) -> tuple[list[Episode], list[tuple[int, str]
     si = units.imu_si(imu)
     accel, gyro = np.ascontiguousarray(si[:3].T), np.ascontiguousarray(si[3:].T)
     valves = _sorted(session, fmt.TOPIC_VALVES, msg.VALVE)
-    n_ch = int(_channel_meta(session, fmt.TOPIC_PRESSURE).get("chambers", str(N_CHAMBERS)))
-    pressure = _sorted(session, fmt.TOPIC_PRESSURE, msg.pressure_layout(n_ch))
+    n_ch = recording_chambers(session.scan.metadata)
+    layout = layout_of(fmt.TOPIC_PRESSURE, _channel_meta(session, fmt.TOPIC_PRESSURE))
+    assert layout is not None  # the pressure topic has a fixed layout
+    pressure = _sorted(session, fmt.TOPIC_PRESSURE, layout)
     kpa = None if pressure is None else units.pressure_kpa(pressure[1])
     force = _sorted(session, fmt.TOPIC_FORCE, msg.FORCE)
     newton = None if force is None else units.force_n(force[1])
@@ -138,6 +139,7 @@ def _episodes(session: SessionRead) -> tuple[list[Episode], list[tuple[int, str]
                 **lab,
                 "session": session.path.name,
                 "rig_kind": session.session.get("rig_kind", ""),
+                "rig_chambers": n_ch,
             },
         )
         if valves is not None:

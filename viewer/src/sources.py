@@ -60,6 +60,8 @@ def load_source(source: str, flt: EpisodeFilter, catalog: Path | None = None) ->
     if kind == "recording":
         files = [path] if path.is_file() else recording_files(path)
         episodes, notes = read_recordings(files)
+        if episodes:  # the recordings' own actuator says which chambers exist
+            check_filter(flt, max(int(e.labels["rig_chambers"]) for e in episodes))
         shown = apply_filter(episodes, flt, source)
         return ViewData("recording", path.name, shown, notes=notes)
     if kind == "split-file":

@@ -61,7 +61,7 @@ class SerialRig(Rig):
 
     def apply_condition(self, condition: Condition) -> None:
         """Tell the device what the operator set up (the emulator applies it to physics)."""
-        self._condition = condition
+        self._condition = self.check_condition(condition)
         self._link.command(*codec.condition(dict(condition.punctures), condition.contact))
 
     def pre_inflate(self) -> None:

@@ -92,6 +92,9 @@ _IMU_KEYS = {
 }
 
 
+CHAMBERS_OPTION = "chambers"
+
+
 def parse_spec(spec: str) -> SerialSettings:
     """`serial:/dev/ttyACM0?rate_hz=500&accel_g=4` -> settings; errors name the option."""
     body = spec[len("serial:") :]
@@ -105,7 +108,9 @@ def parse_spec(spec: str) -> SerialSettings:
         key, sep, value = item.partition("=")
         if not sep:
             raise InvalidInput("--rig", f"option {item!r} is not KEY=VALUE")
-        if key in _IMU_KEYS:
+        if key == CHAMBERS_OPTION:
+            _check_chambers(value)
+        elif key in _IMU_KEYS:
             imu[_IMU_KEYS[key]] = _number(key, value)
         elif key in known:
             kind = known[key].type
@@ -118,12 +123,23 @@ def parse_spec(spec: str) -> SerialSettings:
             else:
                 other[key] = _number(key, value)
         else:
-            options = ", ".join([*_IMU_KEYS, *known])
+            options = ", ".join([*_IMU_KEYS, *known, CHAMBERS_OPTION])
             raise InvalidInput("--rig", f"unknown serial option {key!r}; known: {options}")
     try:
         return SerialSettings(port=port, imu=ImuConfig(**imu), **other)
     except InvalidInput as err:
         raise InvalidInput(f"--rig {err.field}", err.message) from None
+
+
+def _check_chambers(value: str) -> None:
+    """The serial rig's chamber count is its firmware's: `chambers=7` says so, any other
+    count is refused (the simulated rig has others: `--rig sim:chambers=N`)."""
+    if value != str(codec.N_CHAMBERS):
+        raise InvalidInput(
+            "--rig chambers",
+            f"the serial rig's firmware drives {codec.N_CHAMBERS} chambers (a valve pair each), "
+            f"not {value}; record other actuators on the simulated rig, --rig sim:chambers={value}",
+        )
 
 
 def _number(key: str, value: str) -> int | float:

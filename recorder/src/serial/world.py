@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from punctures.errors import InvalidInput
 from punctures.recorder.conditions import Condition
 from punctures.recorder.kinds import N_CHAMBERS, Valve
 from punctures.recorder.protocols import ValveCommand
@@ -82,6 +83,12 @@ class World:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
+        if self.params.mechanics.chambers != N_CHAMBERS:
+            raise InvalidInput(
+                "mechanics.chambers",
+                f"the firmware drives {N_CHAMBERS} chambers; its emulated world cannot have "
+                f"{self.params.mechanics.chambers}",
+            )
         self._sim = SimulatedRig(seed=self.seed, imu=self.imu, params=self.params)
         self._unit = RigUnit.sample(self.params, N_CHAMBERS, np.random.default_rng([self.seed, 0]))
         self._pulses: list[tuple[int, int, int, int]] = []

@@ -19,7 +19,8 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
 from punctures.errors import InvalidInput
-from punctures.validate import check_range, from_mapping
+from punctures.recorder.kinds import MAX_CHAMBERS
+from punctures.validate import check_int, check_range, from_mapping
 
 
 class Source(enum.Enum):
@@ -164,6 +165,18 @@ class PneumaticParams:
 
 @dataclass(frozen=True)
 class MechanicalParams:
+    # Chambers, one segment each, numbered from the base (paper Fig. 2: seven). Another
+    # count is the same chamber cast more or fewer times: every per-chamber value below
+    # (length, mass, stiffness, moment) and in the pneumatics stays that of one chamber,
+    # so a 5-chamber actuator is 75 mm long and a 9-chamber one 135 mm (docs/simulator.md).
+    chambers: int = quantity(
+        7,
+        3,
+        12,
+        "chambers",
+        D,
+        "paper Fig. 2: seven; cast bending actuators have 3-12 chambers, a valve pair each",
+    )
     # Seven segments, one per chamber (paper Fig. 2), each ~15 mm: a 105 mm actuator.
     segment_length_mm: float = quantity(
         15.0, 8.0, 30.0, "mm", E, "seven chambers over a 55-210 mm actuator"
@@ -241,6 +254,10 @@ class MechanicalParams:
     contact_preload_mm: float = quantity(
         3.0, 0.5, 10.0, "mm", E, "the object placed inside the free tip position"
     )
+
+    def __post_init__(self) -> None:
+        # A count, not a quantity: 9.0 from a file is 9 chambers, 8.5 is refused.
+        object.__setattr__(self, "chambers", check_int("chambers", self.chambers, 1, MAX_CHAMBERS))
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ ship in `punctures/recorder/builtin/profiles/` (docs/simulator.md, "Rig profiles
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 from dataclasses import dataclass, field
@@ -104,6 +105,13 @@ class RigProfile:
         if not isinstance(self.description, str):
             raise InvalidInput("description", f"expected text, got {self.description!r}")
         check_physical(self.params, "params")
+        n = self.params.mechanics.chambers
+        if self.unit is not None and len(self.unit.chambers) != n:
+            raise InvalidInput(
+                "unit.chambers",
+                f"states {len(self.unit.chambers)} chambers, but params.mechanics.chambers "
+                f"is {n}; state one per chamber of the actuator",
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """The YAML form, every parameter written out."""
@@ -151,6 +159,22 @@ def builtin_profiles() -> tuple[str, ...]:
     return tuple(
         sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
     )
+
+
+def with_chambers(profile: RigProfile, n_chambers: int) -> RigProfile:
+    """`profile`'s rig with an `n_chambers` actuator: the same chamber, cast more or fewer
+    times (`mechanics.chambers`; every other parameter as the profile has it). The result
+    keeps the profile's name and sha256, which recordings name beside their parameters.
+    A profile stating its one built unit cannot change it (`InvalidInput`)."""
+    if profile.unit is not None and len(profile.unit.chambers) != n_chambers:
+        raise InvalidInput(
+            "--rig chambers",
+            f"profile {profile.name!r} states its built {len(profile.unit.chambers)}-chamber "
+            f"unit; chambers={n_chambers} needs a profile without a unit",
+        )
+    mechanics = dataclasses.replace(profile.params.mechanics, chambers=n_chambers)
+    params = dataclasses.replace(profile.params, mechanics=mechanics)
+    return dataclasses.replace(profile, params=params)
 
 
 def load_profile(name_or_path: str | Path) -> RigProfile:
@@ -211,7 +235,11 @@ def _profile(doc: Any, sha256: str, where: str) -> RigProfile:
             "upgrade the toolkit or rewrite the profile",
         )
     params = SimParams.from_dict(doc.get("params") or {}, "params")
-    unit = None if doc.get("unit") is None else RigUnitSpec.from_dict(doc["unit"], "unit")
+    unit = (
+        None
+        if doc.get("unit") is None
+        else RigUnitSpec.from_dict(doc["unit"], "unit", params.mechanics.chambers)
+    )
     prov = doc.get("provenance")
     provenance = None if prov is None else from_mapping(Provenance, prov, "provenance")
     return RigProfile(

@@ -19,7 +19,7 @@ import numpy as np
 from punctures.errors import InvalidInput
 from punctures.recorder.conditions import Condition
 from punctures.recorder.hold import HoldStream
-from punctures.recorder.kinds import N_CHAMBERS, Valve
+from punctures.recorder.kinds import Valve
 from punctures.recorder.protocols import Protocol
 from punctures.recorder.rig import EpisodeRequest, ImuConfig, Rig, RigDescription
 from punctures.recorder.sim import imu as mpu
@@ -47,7 +47,8 @@ DEFAULT_BATCH = 1024  # episodes integrated together: large enough to amortise n
 
 
 class SimulatedRig(Rig):
-    """The seven-chamber actuator, its valves, pump and sensors, simulated."""
+    """The actuator (seven chambers unless `mechanics.chambers` says otherwise), its valves,
+    pump and sensors, simulated."""
 
     needs_operator = False
 
@@ -92,12 +93,13 @@ class SimulatedRig(Rig):
         self.next_episode = check_int("first_episode", first_episode, 0, MAX_SEED)
         self.clock_ns = check_int("clock_ns", clock_ns, 0, MAX_SEED)
         self._condition = Condition()
+        self.n_chambers = self.params.mechanics.chambers
         self._unit = (
             profile.unit.rig_unit()
             if profile is not None and profile.unit is not None
-            else RigUnit.sample(self.params, N_CHAMBERS, np.random.default_rng([self.seed, 0]))
+            else RigUnit.sample(self.params, self.n_chambers, np.random.default_rng([self.seed, 0]))
         )
-        self._integrator = Integrator(self.params, N_CHAMBERS)
+        self._integrator = Integrator(self.params, self.n_chambers)
         self._imu_seq = 0
         self._pressure_seq = 0
         self._force_seq = 0
@@ -124,7 +126,7 @@ class SimulatedRig(Rig):
             rig_id=self.rig_id,
             kind="sim",
             version=SIMULATOR_VERSION,
-            n_chambers=N_CHAMBERS,
+            n_chambers=self.n_chambers,
             imu=self.imu,
             pressure_rate_hz=self.params.pressure_sensor.rate_hz if self.pressure_sensors else None,
             force_rate_hz=self.params.force_sensor.rate_hz if self.force_sensor else None,
@@ -142,9 +144,9 @@ class SimulatedRig(Rig):
         return out
 
     def apply_condition(self, condition: Condition) -> None:
-        self._condition = condition
+        self._condition = self.check_condition(condition)
         if self._hold is not None:  # during a hold, a new hole opens from the next step
-            self._hold.set_punctures(_diameters(condition))
+            self._hold.set_punctures(_diameters(condition, self.n_chambers))
 
     def pre_inflate(self) -> None:
         """Every simulated episode starts pre-inflated; the time it takes is on the clock."""
@@ -189,9 +191,9 @@ class SimulatedRig(Rig):
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """The hold's targets (kPa, 0 where vented), which chambers vent, and its duration."""
         stall = self.params.pneumatics.pump_stall_kpa
-        if len(targets_kpa) != N_CHAMBERS:
+        if len(targets_kpa) != self.n_chambers:
             raise InvalidInput(
-                "targets_kpa", f"expected {N_CHAMBERS} targets, got {len(targets_kpa)}"
+                "targets_kpa", f"expected {self.n_chambers} targets, got {len(targets_kpa)}"
             )
         targets = np.array(
             [
@@ -221,7 +223,7 @@ class SimulatedRig(Rig):
                 self._integrator,
                 self._unit,
                 self.nominal_pressure_kpa,
-                _diameters(self._condition),
+                _diameters(self._condition, self.n_chambers),
                 self._condition.contact,
                 self.regulator,
                 np.random.default_rng([self.seed, 2, self._holds]),
@@ -282,6 +284,7 @@ class SimulatedRig(Rig):
         self._hold = None  # episodes start pre-inflated, as after the paper's pre-inflation
         for request in requests:
             self.check_chamber(request.chamber)
+            self.check_condition(request.condition)
         for protocol, group in groupby(requests, key=lambda r: r.protocol):
             items = list(group)
             for start in range(0, len(items), self.batch_size):
@@ -450,8 +453,8 @@ class SimulatedRig(Rig):
         return force
 
 
-def _diameters(condition: Condition) -> np.ndarray:
-    return np.array([condition.diameter_mm(c) for c in range(1, N_CHAMBERS + 1)])
+def _diameters(condition: Condition, n_chambers: int) -> np.ndarray:
+    return np.array([condition.diameter_mm(c) for c in range(1, n_chambers + 1)])
 
 
 def _switchings(

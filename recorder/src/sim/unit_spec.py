@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from punctures.errors import InvalidInput
-from punctures.recorder.kinds import N_CHAMBERS
+from punctures.recorder.kinds import MAX_CHAMBERS, N_CHAMBERS
 from punctures.recorder.sim.imu import MpuImperfections
 from punctures.recorder.sim.params import (
     MechanicalParams,
@@ -174,16 +174,17 @@ def _matrix(sensor: str, value: Any) -> Matrix:
 
 @dataclass(frozen=True)
 class RigUnitSpec:
-    """Every chamber (1..N_CHAMBERS, base to tip) and the IMU part of one actuator."""
+    """Every chamber (base to tip, as many as the actuator has: the profile's
+    `mechanics.chambers`) and the IMU part of one actuator."""
 
     chambers: tuple[ChamberSpec, ...]
     imu: ImuPartSpec
 
     def __post_init__(self) -> None:
-        if len(self.chambers) != N_CHAMBERS:
+        if not 1 <= len(self.chambers) <= MAX_CHAMBERS:
             raise InvalidInput(
                 "chambers",
-                f"expected {N_CHAMBERS} chambers (1 to {N_CHAMBERS}), got {len(self.chambers)}",
+                f"expected 1 to {MAX_CHAMBERS} chambers (base to tip), got {len(self.chambers)}",
             )
 
     # -- the YAML form ----------------------------------------------------------------
@@ -196,7 +197,8 @@ class RigUnitSpec:
         }
 
     @classmethod
-    def from_dict(cls, data: Any, where: str = "unit") -> RigUnitSpec:
+    def from_dict(cls, data: Any, where: str = "unit", n_chambers: int = N_CHAMBERS) -> RigUnitSpec:
+        """The unit of an `n_chambers` actuator (the profile's `mechanics.chambers`)."""
         if not isinstance(data, dict):
             raise InvalidInput(where, f"expected a mapping with chambers and imu, got {data!r}")
         for key in data:
@@ -208,10 +210,11 @@ class RigUnitSpec:
                     f"{where}.{key}", "missing; a unit states every chamber and the IMU"
                 )
         chambers = data["chambers"]
-        if not isinstance(chambers, list) or len(chambers) != N_CHAMBERS:
+        if not isinstance(chambers, list) or len(chambers) != n_chambers:
             raise InvalidInput(
                 f"{where}.chambers",
-                f"expected a list of {N_CHAMBERS} chambers (1 to {N_CHAMBERS}, base to tip)",
+                f"expected a list of {n_chambers} chambers (1 to {n_chambers}, base to tip; "
+                "params.mechanics.chambers)",
             )
         specs = tuple(
             _required(ChamberSpec, c, f"{where}.chambers[{i + 1}]") for i, c in enumerate(chambers)

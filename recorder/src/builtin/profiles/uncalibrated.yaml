@@ -28,6 +28,7 @@ params:
     manifold_volume_ml: 20.0
     nominal_pressure_kpa: 20.0
   mechanics:
+    chambers: 7
     segment_length_mm: 15.0
     segment_width_mm: 20.0
     segment_mass_g: 4.0
