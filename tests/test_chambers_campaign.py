@@ -170,3 +170,23 @@ def test_resuming_with_another_chamber_count_is_refused(campaigns, tmp_path, cap
     assert run_cli([*args, "--rig", "sim:chambers=5"], capsys)[0] == 0
     code, _, err = run_cli([*args, "--rig", "sim:chambers=6", "--resume"], capsys)
     assert code == 2 and "holds a different campaign" in err
+
+
+def test_a_dataset_holds_one_actuator_s_pressure(tmp_path, capsys) -> None:
+    plan = write_plan(
+        tmp_path,
+        "name: p\nprotocol: severity\nblocks:\n  - {chambers: [1, 2], repetitions: 2}\n",
+    )
+    for spec in ("sim", "sim:chambers=9"):
+        out = tmp_path / spec.replace(":", "-").replace("=", "")
+        assert run_cli(["record", str(plan), "--out", str(out), "--rig", spec], capsys)[0] == 0
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("name: mixed\nsplits: {ratios: {test: 1.0}}\n", encoding="utf-8")
+    catalog = tmp_path / "catalog.yaml"
+    args = ["datasets", "build", str(recipe), "--version", "1.0.0", "--catalog", str(catalog)]
+    froms = ["--from", str(tmp_path / "sim"), "--from", str(tmp_path / "sim-chambers9")]
+    code, _, err = run_cli([*args, *froms], capsys)
+    assert code == 2 and "actuators of 7 and 9 chambers" in err, err
+    assert not catalog.exists() or "mixed" not in catalog.read_text()
+    code, _, err = run_cli([*args, "--from", str(tmp_path / "sim-chambers9")], capsys)
+    assert code == 0, err

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from punctures.cluster import Engine
 from punctures.datasets import split_format, split_write
@@ -208,9 +209,11 @@ def _write_splits(
         )
         for s in names
     }
+    widths: set[int] = set()
     try:
         start = 0
         for batch in batches(rows_files, BATCH_EPISODES):
+            _check_one_actuator(widths, batch)
             mine = assignment[start : start + batch.num_rows]
             start += batch.num_rows
             for s in names:
@@ -223,6 +226,20 @@ def _write_splits(
     for path in rows_files:
         path.unlink()
     return {s: w.rows for s, w in writers.items()}
+
+
+def _check_one_actuator(widths: set[int], batch: pa.RecordBatch) -> None:
+    """A dataset holds the pressure of one actuator: every sample's inner list of the
+    same chamber count (`widths`: the counts seen so far, updated)."""
+    samples = pc.list_flatten(batch.column("pressure_kpa"))
+    widths.update(int(w) for w in pc.unique(pc.list_value_length(samples)).to_pylist())
+    if len(widths) > 1:
+        raise InvalidInput(
+            "--from",
+            "the selected episodes' pressure comes from actuators of "
+            f"{' and '.join(map(str, sorted(widths)))} chambers; build one dataset per "
+            "actuator (--from its campaigns, or select.campaigns in the recipe)",
+        )
 
 
 def _split_entries(
