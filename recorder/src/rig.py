@@ -193,8 +193,10 @@ class Rig(ABC):
 
     def check_chamber(self, chamber: int) -> int:
         """`chamber` when this rig's actuator has it, else one error naming its count."""
-        check_chamber("chamber", chamber)
-        return chamber_on_rig("chamber", chamber, self.describe())
+        rig = self.describe()
+        if isinstance(chamber, int) and not isinstance(chamber, bool) and chamber > rig.n_chambers:
+            chamber_on_rig("chamber", chamber, rig)
+        return check_chamber("chamber", chamber, rig.n_chambers)
 
     def check_condition(self, condition: Condition) -> Condition:
         """`condition` when every chamber it punctures is one this rig's actuator has."""
