@@ -11,14 +11,21 @@ pulses instead of one. The paper gives no spacing for those four: we start one e
 100 ms (20 ms open, 80 ms closed), long enough for the exhaust valve to close fully
 (its response is about 5-10 ms) and short enough that the four act as one deflation
 cycle on the chamber.
+
+Simultaneous perturbation (beyond the paper): `groups` lists sets of chambers perturbed
+together. An episode on a chamber of a group opens every chamber of the group with the
+same schedule, at the same times; the episode is still labelled by its chamber under
+test. The chambers of a group must not be neighbours (segments k and k + 1 share a
+joint's load, so their responses overlap most), and a chamber is in one group at most.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from itertools import pairwise
 from typing import Any
 
-from punctures.errors import InvalidInput
+from punctures.errors import InvalidInput, excerpt
 from punctures.recorder.kinds import Valve
 from punctures.validate import check_int, check_range, from_mapping
 
@@ -28,6 +35,7 @@ from punctures.validate import check_int, check_range, from_mapping
 MAX_PULSE_MS = 1000.0
 MAX_PHASE_MS = 60_000.0
 MAX_DEFLATE_PULSES = 20
+MAX_CHAMBER = 255  # valve events store the chamber as one byte; a rig checks its own count
 
 
 @dataclass(frozen=True)
@@ -58,6 +66,7 @@ class Protocol:
     deflate_spacing_ms: float = 100.0
     tail_ms: float = 500.0
     record_pressure: bool = False
+    groups: tuple[tuple[int, ...], ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -79,6 +88,15 @@ class Protocol:
             raise InvalidInput(
                 "record_pressure", f"expected true or false, got {self.record_pressure!r}"
             )
+        object.__setattr__(self, "groups", check_groups("groups", self.groups))
+
+    def group_of(self, chamber: int) -> tuple[int, ...]:
+        """The chambers an episode on `chamber` perturbs: its group (the chamber under test
+        first, then the others in order), or the chamber alone."""
+        for group in self.groups:
+            if chamber in group:
+                return (chamber, *(c for c in group if c != chamber))
+        return (chamber,)
 
     @property
     def commands(self) -> tuple[ValveCommand, ...]:
@@ -105,12 +123,46 @@ class Protocol:
         return self.baseline_ms + self.perturbation_ms + self.tail_ms
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """Plain values for YAML; `groups` only when there are any, so a protocol without
+        them writes what it wrote before groups existed (plans keep their sha256)."""
+        out = asdict(self)
+        if self.groups:
+            out["groups"] = [list(g) for g in self.groups]
+        else:
+            del out["groups"]
+        return out
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "protocol") -> Protocol:
         """Build from a mapping (a YAML file's content); unknown fields are refused."""
         return from_mapping(cls, data, where)
+
+
+def check_groups(field: str, value: Any) -> tuple[tuple[int, ...], ...]:
+    """Groups as sorted tuples: each a list of chamber numbers, no two neighbours, no
+    chamber in two groups (refused with one line naming the offending chambers)."""
+    if not isinstance(value, (list, tuple)):
+        raise InvalidInput(field, f"expected a list of chamber lists, got {excerpt(value)}")
+    seen: set[int] = set()
+    out = []
+    for i, group in enumerate(value):
+        if not isinstance(group, (list, tuple)) or not group:
+            raise InvalidInput(
+                f"{field}[{i}]", f"expected a non-empty list of chambers, got {excerpt(group)}"
+            )
+        chambers = sorted(check_int(f"{field}[{i}]", c, 1, MAX_CHAMBER) for c in group)
+        for a, b in pairwise(chambers):
+            if b - a <= 1:
+                raise InvalidInput(
+                    f"{field}[{i}]",
+                    f"chambers {a} and {b} are {'the same' if a == b else 'neighbours'}; "
+                    "a group perturbs non-neighbouring chambers only (e.g. [1, 4, 7])",
+                )
+        if twice := seen & set(chambers):
+            raise InvalidInput(f"{field}[{i}]", f"chamber {min(twice)} is already in another group")
+        seen |= set(chambers)
+        out.append(tuple(chambers))
+    return tuple(out)
 
 
 LOCALISATION = Protocol()

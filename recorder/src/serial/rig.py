@@ -109,6 +109,15 @@ class SerialRig(Rig):
     def _check_pulses(self, protocol: Protocol) -> None:
         """Refuse pulses the firmware would refuse, before anything is sent."""
         s = self.settings
+        if protocol.groups:
+            # The firmware would time several valves at once (PULSE per valve), but the
+            # host here queues one chamber's pulses per episode window and the emulator's
+            # physics perturbs that chamber alone: nothing would check a group's schedule.
+            raise InvalidInput(
+                "protocol.groups",
+                "simultaneous groups run on the simulated rig only (the serial rig schedules "
+                "one chamber per episode); remove `groups` or use --rig sim",
+            )
         for k, c in enumerate(protocol.commands):
             name = "inflate_ms" if c.valve is Valve.INLET else "deflate_ms"
             if c.duration_ms > s.max_pulse_ms:

@@ -46,6 +46,10 @@ class PulseSchedule:
     duration_ms: float
     name: str = "emulated"
 
+    def group_of(self, chamber: int) -> tuple[int, ...]:
+        """The window's physics perturbs its own chamber alone (`Protocol.group_of`)."""
+        return (chamber,)
+
 
 @dataclass(frozen=True)
 class WindowSamples:

@@ -317,8 +317,9 @@ class _GasStep:
     """Steps 1 and 2 of a batch: what stays fixed over its run, in the order
     `steploop.integrate` reads it.
 
-    Only the tested chamber's valves move, and only punctured chambers (`leak_cda_m2`
-    above 0) leak.
+    Only the perturbed chambers' valves move (the tested chamber's and those of its group,
+    `Protocol.groups`, all on the protocol's schedule), and only punctured chambers
+    (`leak_cda_m2` above 0) leak.
     """
 
     rt_dt: float  # R T dt, J/kg s
@@ -331,11 +332,11 @@ class _GasStep:
     stroke_rad_s: float  # 2 pi times the stroke frequency
     inlet: np.ndarray  # (P, 2) the protocol's (open, close) commands, s
     exhaust: np.ndarray  # (Q, 2)
-    test: np.ndarray  # (B,) index of the chamber under test
-    inlet_delay_s: np.ndarray  # (B, 2)
-    exhaust_delay_s: np.ndarray  # (B, 2)
-    inlet_cda_m2: np.ndarray  # (B,)
-    exhaust_cda_m2: np.ndarray  # (B,)
+    test: np.ndarray  # (B, G) the perturbed chambers' indices, the tested first; -1 pads
+    inlet_delay_s: np.ndarray  # (B, G, 2)
+    exhaust_delay_s: np.ndarray  # (B, G, 2)
+    inlet_cda_m2: np.ndarray  # (B, G)
+    exhaust_cda_m2: np.ndarray  # (B, G)
     leak_cda_m2: np.ndarray  # (B, K)
     volume_m3: np.ndarray  # (B, K)
     compliance_m3_per_pa: np.ndarray  # (B, K)
@@ -358,11 +359,13 @@ class _GasStep:
             stroke_rad_s=2.0 * np.pi * pn.pump_stroke_hz,
             inlet=_pulses_s(protocol, Valve.INLET),
             exhaust=_pulses_s(protocol, Valve.EXHAUST),
-            test=np.ascontiguousarray(phys.test_index, dtype=np.int64),
-            inlet_delay_s=_contiguous(phys.inlet_delay_s),
-            exhaust_delay_s=_contiguous(phys.exhaust_delay_s),
-            inlet_cda_m2=_contiguous(phys.inlet_cda_m2),
-            exhaust_cda_m2=_contiguous(phys.exhaust_cda_m2),
+            test=np.ascontiguousarray(_with_group(phys.test_index, phys.group_index), np.int64),
+            inlet_delay_s=_contiguous(_with_group(phys.inlet_delay_s, phys.group_inlet_delay_s)),
+            exhaust_delay_s=_contiguous(
+                _with_group(phys.exhaust_delay_s, phys.group_exhaust_delay_s)
+            ),
+            inlet_cda_m2=_contiguous(_with_group(phys.inlet_cda_m2, phys.group_inlet_cda_m2)),
+            exhaust_cda_m2=_contiguous(_with_group(phys.exhaust_cda_m2, phys.group_exhaust_cda_m2)),
             leak_cda_m2=_contiguous(phys.puncture_cda_m2),
             volume_m3=_contiguous(phys.volume_m3),
             compliance_m3_per_pa=_contiguous(phys.compliance_m3_per_pa),
@@ -457,8 +460,24 @@ def _pulses_s(protocol: Protocol, valve: Valve) -> np.ndarray:
 def _take(phys: BatchPhysics, rows: np.ndarray) -> BatchPhysics:
     """The episodes `rows` of a batch."""
     return BatchPhysics(
-        **{f.name: getattr(phys, f.name)[rows] for f in dataclasses.fields(BatchPhysics)}
+        **{
+            f.name: _rows(getattr(phys, f.name), rows, phys.size)
+            for f in dataclasses.fields(BatchPhysics)
+        }
     )
+
+
+def _rows(x: np.ndarray, rows: np.ndarray, size: int) -> np.ndarray:
+    """`x[rows]`; a group field left at its empty default (a batch built without
+    `sample_batch`) stays as it is."""
+    return x[rows] if len(x) == size else x
+
+
+def _with_group(tested: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """The tested chamber's (B, ...) values as column 0 before its group's (B, G, ...)."""
+    if group.shape[0] != tested.shape[0]:  # a batch built without groups
+        group = np.zeros((tested.shape[0], 0, *tested.shape[1:]), dtype=tested.dtype)
+    return np.concatenate([tested[:, None], group.astype(tested.dtype)], axis=1)
 
 
 def _diag(x: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -106,6 +106,13 @@ class BatchPhysics:
     imu_lever: np.ndarray  # (B, K) length of each segment up to the IMU, m
     imu_rotation: np.ndarray  # (B, 3, 3) the mount's turn: measured = R ideal
     campaign_time_s: np.ndarray  # (B,) episode start on the rig clock
+    # Chambers perturbed with the chamber under test (`Protocol.groups`): 0-based, -1 pads
+    # a batch whose episodes perturb fewer; their valves as the tested chamber's above.
+    group_index: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int64))  # (B, G)
+    group_inlet_cda_m2: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (B, G)
+    group_exhaust_cda_m2: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    group_inlet_delay_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    group_exhaust_delay_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
 
     @property
     def size(self) -> int:
@@ -120,6 +127,7 @@ def sample_batch(
     nominal_pressure_kpa: float,
     rngs: Sequence[np.random.Generator],
     campaign_time_s: Sequence[float],
+    together: Sequence[Sequence[int]] | None = None,
 ) -> BatchPhysics:
     """Draw each episode's variation from its own generator and stack the batch.
 
@@ -128,10 +136,15 @@ def sample_batch(
     `campaign_time_s` is each episode's start on the rig clock (the lab's temperature).
     The condition's options draw nothing: they act on the drawn quantities afterwards
     (`_options`), so an episode under a nominal condition is what it always was.
+    `together` gives, per episode, the other chambers perturbed with it; their valve
+    jitter is drawn last, so the chamber under test's draws are those of the episode
+    without them.
     """
     rows: dict[str, list[np.ndarray]] = {}
-    for chamber, condition, rng, time_s in zip(
-        chambers, conditions, rngs, campaign_time_s, strict=True
+    others = [tuple(t) for t in together] if together is not None else [()] * len(chambers)
+    group_rows: list[list[Row]] = []
+    for chamber, condition, rng, time_s, also in zip(
+        chambers, conditions, rngs, campaign_time_s, others, strict=True
     ):
         i = chamber - 1
         episode = {
@@ -140,11 +153,47 @@ def sample_batch(
             **_valves(params, unit, i, rng),
             **_contact_and_motion(params, condition, rng),
         }
+        del episode["index"]
+        drawn_inlet = float(episode["inlet_cda_m2"])
         episode.update(_options(params, condition, episode, time_s, len(unit.volume_m3)))
         for name, value in episode.items():
             rows.setdefault(name, []).append(np.asarray(value))
+        # the options' gas factor (warmer air flows faster) on the group's valves alike
+        gas = float(episode["inlet_cda_m2"]) / drawn_inlet if drawn_inlet else 1.0
+        group_rows.append([_gas_scaled(_valves(params, unit, c - 1, rng), gas) for c in also])
     rows["campaign_time_s"] = [np.asarray(t, dtype=float) for t in campaign_time_s]
-    return BatchPhysics(**{name: np.stack(values) for name, values in rows.items()})
+    stacked = {name: np.stack(values) for name, values in rows.items()}
+    return BatchPhysics(**stacked, **_groups(group_rows))
+
+
+def _gas_scaled(valves: Row, factor: float) -> Row:
+    return {
+        **valves,
+        "inlet_cda_m2": float(valves["inlet_cda_m2"]) * factor,
+        "exhaust_cda_m2": float(valves["exhaust_cda_m2"]) * factor,
+    }
+
+
+def _groups(group_rows: list[list[Row]]) -> dict[str, np.ndarray]:
+    """The other perturbed chambers' valves as (B, G) arrays, -1 / 0 padded."""
+    b, g = len(group_rows), max((len(r) for r in group_rows), default=0)
+    index = np.full((b, g), -1, dtype=np.int64)
+    inlet, exhaust = np.zeros((b, g)), np.zeros((b, g))
+    inlet_delay, exhaust_delay = np.zeros((b, g, 2)), np.zeros((b, g, 2))
+    for e, valves in enumerate(group_rows):
+        for j, v in enumerate(valves):
+            index[e, j] = int(v["index"])
+            inlet[e, j] = v["inlet_cda_m2"]
+            exhaust[e, j] = v["exhaust_cda_m2"]
+            inlet_delay[e, j] = v["inlet_delay_s"]
+            exhaust_delay[e, j] = v["exhaust_delay_s"]
+    return {
+        "group_index": index,
+        "group_inlet_cda_m2": inlet,
+        "group_exhaust_cda_m2": exhaust,
+        "group_inlet_delay_s": inlet_delay,
+        "group_exhaust_delay_s": exhaust_delay,
+    }
 
 
 Row = dict[str, np.ndarray | float | int | bool]
@@ -214,6 +263,7 @@ def _valves(params: SimParams, unit: RigUnit, i: int, rng: np.random.Generator) 
     scale = 1e-3 * np.array([va.valve_open_jitter_ms, va.valve_close_jitter_ms] * 2)
     jitter = scale * rng.standard_normal(4)
     return {
+        "index": i,
         "inlet_cda_m2": unit.inlet_cda_m2[i],
         "exhaust_cda_m2": unit.exhaust_cda_m2[i],
         "inlet_delay_s": np.maximum(

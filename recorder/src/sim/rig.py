@@ -283,7 +283,8 @@ class SimulatedRig(Rig):
         """Integrate consecutive episodes of one protocol together, in batches."""
         self._hold = None  # episodes start pre-inflated, as after the paper's pre-inflation
         for request in requests:
-            self.check_chamber(request.chamber)
+            for chamber in request.protocol.group_of(request.chamber):
+                self.check_chamber(chamber)
             self.check_condition(request.condition)
         for protocol, group in groupby(requests, key=lambda r: r.protocol):
             items = list(group)
@@ -327,6 +328,7 @@ class SimulatedRig(Rig):
             self.nominal_pressure_kpa,
             rngs,
             [s * 1e-9 for s in self._starts(protocol, len(requests), clock_ns)],
+            [protocol.group_of(r.chamber)[1:] for r in requests],
         )
         if edit is not None:
             phys = edit(phys)
@@ -490,19 +492,20 @@ def _sensor_times_ns(protocol: Protocol, rate_hz: float) -> np.ndarray:
 
 
 def _valve_events(protocol: Protocol, chamber: int, start_ns: int) -> ValveEvents:
-    """The schedule as the rig's clock executes it: exact on the simulator's clock."""
-    times, valves, opens = [], [], []
+    """The schedule as the rig's clock executes it: exact on the simulator's clock; in
+    time order, chamber by chamber (its group's, `Protocol.group_of`) at equal times."""
+    times, chambers, valves, opens = [], [], [], []
     for c in protocol.commands:
         kind = c.valve
-        times += [
-            start_ns + round(c.start_ms * 1e6),
-            start_ns + round((c.start_ms + c.duration_ms) * 1e6),
-        ]
-        valves += [kind, kind]
-        opens += [True, False]
+        for edge, is_open in ((c.start_ms, True), (c.start_ms + c.duration_ms, False)):
+            for member in protocol.group_of(chamber):
+                times.append(start_ns + round(edge * 1e6))
+                chambers.append(member)
+                valves.append(kind)
+                opens.append(is_open)
     return ValveEvents(
         t_ns=np.array(times, dtype=np.int64),
-        chamber=np.full(len(times), chamber, dtype=np.uint8),
+        chamber=np.array(chambers, dtype=np.uint8),
         valve=np.array(valves, dtype=np.uint8),
         is_open=np.array(opens, dtype=bool),
     )

@@ -175,9 +175,11 @@ def integrate(
     hist = np.empty(2 * k)  # BDF2's rate history, then the torques
     product = np.empty(2 * k)
     new_omega = np.empty(k)
+    n_group = test.shape[1]
+    open_in = np.empty(n_group)
+    open_ex = np.empty(n_group)
     for b in range(n_batch):
         r = rows[b]
-        i_test = test[b]
         supply = supply0[b]
         m_imu = imu_segment[b]
         load0, load_amp, load_w, load_psi = (
@@ -187,8 +189,9 @@ def integrate(
             tip_force[b, 3],
         )
         wall_amp, wall_w, wall_psi = wall_motion[b, 0], wall_motion[b, 1], wall_motion[b, 2]
-        open_in = 0.0
-        open_ex = 0.0
+        for v in range(n_group):
+            open_in[v] = 0.0
+            open_ex[v] = 0.0
         for j in range(k):
             pabs[j] = pabs0[b, j]
             theta[j] = theta0[b, j]
@@ -235,26 +238,38 @@ def integrate(
             for j in range(k):
                 pressure[r, n, j] = pabs[j] - p_atm
 
-            # 1. valves
+            # 1. valves (every perturbed chamber's, on the one schedule)
             t = n * dt
-            open_in = _valve_step(
-                open_in, _commanded(t, dt, inlet, inlet_delay[b, 0], inlet_delay[b, 1]), lag
-            )
-            open_ex = _valve_step(
-                open_ex,
-                _commanded(t, dt, exhaust, exhaust_delay[b, 0], exhaust_delay[b, 1]),
-                lag,
-            )
-            # 2. gas
+            for v in range(n_group):
+                if test[b, v] < 0:
+                    continue
+                open_in[v] = _valve_step(
+                    open_in[v],
+                    _commanded(t, dt, inlet, inlet_delay[b, v, 0], inlet_delay[b, v, 1]),
+                    lag,
+                )
+                open_ex[v] = _valve_step(
+                    open_ex[v],
+                    _commanded(t, dt, exhaust, exhaust_delay[b, v, 0], exhaust_delay[b, v, 1]),
+                    lag,
+                )
+            # 2. gas: the inlets open at once share the one supply manifold
             for j in range(k):
                 net[j] = 0.0
             m_in = 0.0
-            p_test = pabs[i_test]
-            if open_in > 0.0:
-                m_in = _mass_flow(supply, p_test, open_in * inlet_cda[b], orifice)
-                net[i_test] += m_in
-            if open_ex > 0.0:
-                net[i_test] -= _mass_flow(p_test, p_atm, open_ex * exhaust_cda[b], orifice)
+            for v in range(n_group):
+                i_test = test[b, v]
+                if i_test < 0:
+                    continue
+                p_test = pabs[i_test]
+                if open_in[v] > 0.0:
+                    m_g = _mass_flow(supply, p_test, open_in[v] * inlet_cda[b, v], orifice)
+                    net[i_test] += m_g
+                    m_in += m_g
+                if open_ex[v] > 0.0:
+                    net[i_test] -= _mass_flow(
+                        p_test, p_atm, open_ex[v] * exhaust_cda[b, v], orifice
+                    )
             for j in range(k):
                 if leak_cda[b, j] > 0.0:
                     net[j] -= _mass_flow(pabs[j], p_atm, leak_cda[b, j], orifice)
