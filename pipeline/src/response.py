@@ -11,7 +11,9 @@ retuning, where detectors on the sixty absolute features do not.
 Per episode, after the same zero-phase filter as the sixty features and with the
 pre-pulse mean removed: E_in and E_out are the summed squared gyroscope (and,
 separately, accelerometer) deviations over `window_s` from the inlet valve opening and
-from the first exhaust valve opening; the features are log10(E_out / E_in).
+from the first exhaust valve opening (both windows shortened to the time between the
+two openings when that is shorter, as in a fast protocol); the features are
+log10(E_out / E_in).
 """
 
 from __future__ import annotations
@@ -40,8 +42,11 @@ def response_ratios(
         start_in, start_out = v.inlet_open[0], v.exhaust_open[0]
         before = t < start_in
         d = x - (x[:, before].mean(axis=1, keepdims=True) if before.any() else x[:, :1])  # (6, n)
-        win_in = (t >= start_in) & (t < start_in + window_s)
-        win_out = (t >= start_out) & (t < start_out + window_s)
+        # Both windows end where the deflation starts when the delay is shorter than
+        # `window_s` (a fast protocol): the inflation window must not hold the deflation.
+        w = min(window_s, start_out - start_in)
+        win_in = (t >= start_in) & (t < start_in + w)
+        win_out = (t >= start_out) & (t < start_out + w)
         for j, cols in enumerate((slice(3, 6), slice(0, 3))):
             e_in = np.sum(d[cols, win_in] ** 2)
             e_out = np.sum(d[cols, win_out] ** 2)
