@@ -1,8 +1,9 @@
 """The online diagnosis (paper, section IV-C): sweep every chamber, decide per chamber.
 
 A sweep pre-inflates the actuator, runs the localisation protocol (20 ms inflation,
-500 ms, 20 ms deflation) on each of its chambers in turn (1 to 7 on the paper's
-actuator, as many as the rig has), scores the episodes with one
+500 ms, 20 ms deflation; or another, `protocol`, such as the built-in `fast` chosen by the
+sweep-timing study, with models trained on its episodes) on each of its chambers in turn
+(1 to 7 on the paper's actuator, as many as the rig has), scores the episodes with one
 detector (default `response-ratio`, the best deployable one on the simulator) and, for
 every chamber found punctured, scores its severity. Chambers with a severity below the
 limit (0.3, the paper's) keep working; the others are excluded from actuation.
@@ -85,6 +86,8 @@ class Diagnosis:
     end_ns: int
     perturbation_s: float  # the valve activity of the sweep: 7 x 540 ms
     compute_s: float  # features, detectors, severity for the seven episodes
+    protocol: str = LOCALISATION.name
+    sweep_s: float = 0.0  # time to verdict (`Protocol.sweep_s`): 7.48 s at the paper's timing
 
     @property
     def punctured(self) -> tuple[int, ...]:
@@ -108,6 +111,8 @@ class Diagnosis:
             "start_s": self.start_ns * 1e-9,
             "end_s": self.end_ns * 1e-9,
             "perturbation_s": self.perturbation_s,
+            "protocol": self.protocol,
+            "sweep_s": self.sweep_s,
             "compute_ms": self.compute_s * 1e3,
             "chambers": [c.to_dict() for c in self.chambers],
         }
@@ -121,6 +126,7 @@ class Diagnosis:
                 f"{c.chamber:>7}  {c.state:<9} {c.score:8.3f} {c.threshold:9.3f}  {sev}  {c.decision}"
             )
         lines.append(
+            f"protocol {self.protocol} ({self.sweep_s:.2f} s to verdict), "
             f"detector {self.detector}, severity from {self.severity_source}, "
             f"limit {self.severity_limit:g}; excluded: "
             f"{', '.join(map(str, self.excluded)) or 'none'}"
@@ -128,8 +134,11 @@ class Diagnosis:
         return "\n".join(lines)
 
 
-def check_compatible(models: ModelSet, rig: RigDescription, detector: str) -> None:
-    """Refuse models that were not trained for this rig's data (one clear error)."""
+def check_compatible(
+    models: ModelSet, rig: RigDescription, detector: str, protocol: Protocol = LOCALISATION
+) -> None:
+    """Refuse models that were not trained for this rig's data or this protocol's timing
+    (a detector trained at 500 ms delay does not transfer to 50 ms): one clear error."""
     rate = float(models.dataset.get("imu_rate_hz", DEFAULT_IMU_RATE_HZ))
     if abs(rate - rig.imu.rate_hz) > 1e-9:
         raise InvalidInput(
@@ -138,11 +147,34 @@ def check_compatible(models: ModelSet, rig: RigDescription, detector: str) -> No
             "train models on recordings of this rig's configuration",
         )
     models.detector(detector)  # refuses an unknown key, naming the ones there are
+    if protocol.groups:
+        raise InvalidInput(
+            "--protocol",
+            f"{protocol.name!r} perturbs groups of chambers at once, which says which group "
+            "holds a puncture but not which chamber; diagnose with a protocol without groups",
+        )
+    # models trained before the protocol was recorded were trained on the localisation set
+    trained = models.dataset.get("protocols", [LOCALISATION.name])
+    if protocol.name not in trained:
+        raise InvalidInput(
+            "--protocol",
+            f"the models were trained on episodes of protocol {', '.join(map(str, trained))}, "
+            f"not {protocol.name!r}; train on recordings made with it (docs/benchmark.md, "
+            "Sweep timing)",
+        )
+    segment_ms = models.config.preparation.tail_s * 1e3
+    if segment_ms > protocol.tail_ms + 1e-9:
+        raise InvalidInput(
+            "--protocol",
+            f"tail_ms {protocol.tail_ms:g} ms is shorter than the {segment_ms:g} ms after the "
+            "deflation the models' features read; lengthen the tail or retrain",
+        )
 
 
-def sweep_protocol(rig: RigDescription) -> Protocol:
-    """The localisation protocol; with the pressure recorded when the rig can."""
-    return dataclasses.replace(LOCALISATION, record_pressure=rig.has_pressure)
+def sweep_protocol(rig: RigDescription, protocol: Protocol = LOCALISATION) -> Protocol:
+    """The sweep's protocol (the localisation protocol unless told); with the pressure
+    recorded when the rig can."""
+    return dataclasses.replace(protocol, record_pressure=rig.has_pressure)
 
 
 def run_sweep(rig: Rig, condition: Condition, protocol: Protocol) -> list[EpisodeStream]:
@@ -216,6 +248,8 @@ def diagnose_streams(
         end_ns=streams[-1].end_ns,
         perturbation_s=sum(st.protocol.perturbation_ms for st in streams) * 1e-3,
         compute_s=compute_s,
+        protocol=streams[0].protocol.name,
+        sweep_s=streams[0].protocol.sweep_s(len(streams)),
     )
 
 
@@ -230,12 +264,13 @@ def diagnose(
     record_to: Path | None = None,
     seed: int = 0,
     rig_spec: str = "sim",
+    protocol: Protocol = LOCALISATION,
 ) -> tuple[Diagnosis, list[EpisodeStream]]:
     """The whole online diagnosis on a rig; `record_to` writes the sweep as a campaign."""
     desc = rig.describe()
-    check_compatible(models, desc, detector)
+    check_compatible(models, desc, detector, protocol)
     condition = condition or Condition()
-    streams = run_sweep(rig, condition, sweep_protocol(desc))
+    streams = run_sweep(rig, condition, sweep_protocol(desc, protocol))
     result = diagnose_streams(
         models,
         streams,
@@ -253,7 +288,7 @@ def sweep_plan(condition: Condition, protocol: Protocol, chambers: Sequence[int]
     return parse_plan(
         {
             "name": "diagnosis-sweep",
-            "description": "Online diagnosis: the localisation protocol on chambers "
+            "description": f"Online diagnosis: the {protocol.name} protocol on chambers "
             f"1..{max(chambers)}",
             "protocol": protocol.to_dict(),
             "order": "sequential",

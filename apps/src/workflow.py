@@ -58,6 +58,8 @@ def train(
         "splits_sha256": {s.name: s.sha256 for s in entry.splits},
         # what the rig must match for an online diagnosis to use these models
         "imu_rate_hz": float(train_set.imu_rate_hz),
+        # the protocols it was recorded with: a diagnosis sweep must use one of them
+        "protocols": sorted({str(p) for p in train_set.protocol}),
         # the model card says whether its numbers are simulator results
         "rig_kinds": sorted({str(k) for k in train_set.extra.get("rig_kind", [])}),
     }

@@ -30,6 +30,12 @@ def diagnose(
         "emulator; on a real rig, what the operator declares it has (the recorded sweep's labels).",
     ),
     contact: bool = typer.Option(False, "--contact", help="Tip on the object (as --puncture)."),
+    protocol: str = typer.Option(
+        "localisation",
+        "--protocol",
+        help="localisation (the paper's timing), fast (the sweep-timing study's pick; needs "
+        "models trained on its episodes) or a protocol YAML file.",
+    ),
     out: Path | None = typer.Option(None, "--out", help="Record the sweep as a campaign here."),
     seed: int = typer.Option(0, "--seed", help="Simulated rig seed."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -37,9 +43,11 @@ def diagnose(
     """Sweep the seven chambers and report each: working or punctured, severity, keep/exclude."""
     from punctures.apps.diagnosis import diagnose as run
     from punctures.pipeline.model_store import load_models
+    from punctures.recorder.protocols import load_protocol
     from punctures.recorder.rigs import open_rig
 
     condition = condition_from_options(puncture, contact)
+    sweep = load_protocol(protocol)
     model_set = load_models(models)
     with open_rig(rig, seed=seed) as r:
         r.apply_condition(condition)
@@ -52,6 +60,7 @@ def diagnose(
             record_to=out,
             seed=seed,
             rig_spec=rig,
+            protocol=sweep,
         )
     if as_json:
         echo_json(result.to_dict())

@@ -122,6 +122,32 @@ class Protocol:
         """Length of one episode: baseline, perturbation and tail."""
         return self.baseline_ms + self.perturbation_ms + self.tail_ms
 
+    def sweep_chambers(self, n_chambers: int) -> tuple[int, ...]:
+        """The chamber under test of each episode of a sweep over chambers 1..n: one per
+        group (its first chamber), one per chamber outside every group."""
+        done: set[int] = set()
+        out = []
+        for c in range(1, n_chambers + 1):
+            if c not in done:
+                out.append(c)
+                done |= set(self.group_of(c))
+        return tuple(out)
+
+    def screen_s(self, n_chambers: int) -> float:
+        """A sweep's length (s): one baseline, then its episodes' perturbation and tail
+        back to back (the next inflation cannot start before the previous chamber's
+        response, which the detectors read, has been recorded)."""
+        per = self.perturbation_ms + self.tail_ms
+        return (self.baseline_ms + len(self.sweep_chambers(n_chambers)) * per) * 1e-3
+
+    def sweep_s(self, n_chambers: int) -> float:
+        """Time to a verdict on every chamber (s). Without groups: the sweep. With groups
+        the sweep says which group holds a puncture, not which of its chambers (one IMU at
+        the tip sees the sum of the group's bending), so localising one punctured group,
+        one episode per chamber of the largest group, is added."""
+        largest = max((len(g) for g in self.groups), default=0)
+        return self.screen_s(n_chambers) + largest * (self.perturbation_ms + self.tail_ms) * 1e-3
+
     def to_dict(self) -> dict[str, Any]:
         """Plain values for YAML; `groups` only when there are any, so a protocol without
         them writes what it wrote before groups existed (plans keep their sha256)."""
@@ -168,7 +194,14 @@ def check_groups(field: str, value: Any) -> tuple[tuple[int, ...], ...]:
 LOCALISATION = Protocol()
 SEVERITY = Protocol(name="severity", deflate_pulses=4, record_pressure=True)
 
-BUILTIN_PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (LOCALISATION, SEVERITY)}
+# The sweep-timing study's pick (docs/benchmark.md, "Sweep timing"): the fastest timing
+# of its grid whose validation accuracy was within one point of the paper timing's, on
+# the study's default run. 3.18 s to a verdict on seven chambers instead of 7.48 s; its
+# held-out accuracy there was 81.7 % against 99.0 % (simulator results), so it does not
+# meet the one-point target, and detectors must be trained on its own episodes.
+FAST = Protocol(name="fast", baseline_ms=100.0, delay_ms=200.0, tail_ms=200.0)
+
+BUILTIN_PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (LOCALISATION, SEVERITY, FAST)}
 
 
 def get_protocol(spec: str | dict[str, Any] | Protocol) -> Protocol:
