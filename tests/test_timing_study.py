@@ -134,3 +134,23 @@ def test_study_refuses_a_folder_holding_something(tmp_path: Path) -> None:
     with pytest.raises(InvalidInput, match="not empty"):
         run_timing_study(SMALL, tmp_path, engine=Engine())
     assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+
+
+def test_response_windows_end_at_the_exhaust_opening_of_a_short_delay() -> None:
+    """With a 50 ms delay the inflation window (200 ms by default) would hold the
+    deflation; both windows end at the exhaust opening, 70 ms after the inlet's."""
+    from punctures.pipeline.episodes import from_streams
+    from punctures.pipeline.response import response_ratios
+    from punctures.pipeline.signals import Preparation
+    from punctures.recorder.conditions import Condition
+    from punctures.recorder.rig import EpisodeRequest
+    from punctures.recorder.sim import SimulatedRig
+
+    short = Timing(20.0, 50.0, 200.0, 100.0).protocol()
+    reqs = [EpisodeRequest(short, c, Condition({c: 1.06} if c == 2 else {})) for c in (1, 2)]
+    eps = from_streams(list(SimulatedRig(5).run_many(reqs)))
+    prep = Preparation()
+    # 200 ms and a whole second give the same windows: both end at the exhaust opening
+    capped = response_ratios(eps, prep, window_s=1.0)
+    assert response_ratios(eps, prep) == pytest.approx(capped, abs=0)
+    assert response_ratios(eps, prep, window_s=0.060) != pytest.approx(capped)
