@@ -96,8 +96,8 @@ def preparation(protocol: Protocol) -> Preparation:
 
 @dataclass(frozen=True)
 class TimingSettings:
-    """The grid, the seeds and the size of the study; the defaults run in minutes on two
-    shared cores (`FULL` is the full-size study)."""
+    """The grid, the seeds and the size of the study; the defaults took 16 minutes on two
+    cores shared under a load average of 25 (`FULL` is the full-size study)."""
 
     pulse_ms: tuple[float, ...] = (15.0, 20.0)
     delay_ms: tuple[float, ...] = (50.0, 100.0, 200.0)
