@@ -69,7 +69,7 @@ def test_protocol_from_yaml_with_base(tmp_path):
         get_protocol("wiggle")
 
 
-@pytest.mark.parametrize("bad", [{8: 1.0}, {0: 1.0}, {3: 0.0}, {3: -1.0}, {3: 7.5}, {"x": 1.0}])
+@pytest.mark.parametrize("bad", [{13: 1.0}, {0: 1.0}, {3: 0.0}, {3: -1.0}, {3: 7.5}, {"x": 1.0}])
 def test_bad_conditions_are_refused(bad):
     with pytest.raises(InvalidInput):
         Condition(bad)
@@ -80,6 +80,6 @@ def test_condition_labels():
     assert c.failed_chambers == (3, 5)
     assert c.diameter_mm(3) == 0.51 and c.diameter_mm(4) == 0.0
     assert parse_puncture("3:1.06") == (3, 1.06)
-    for spec in ("3", "x:1", "3:abc", "9:1.0", "3:0"):
+    for spec in ("3", "x:1", "3:abc", "13:1.0", "3:0"):  # 13: beyond any actuator
         with pytest.raises(InvalidInput):
             parse_puncture(spec)
