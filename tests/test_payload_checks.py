@@ -87,8 +87,9 @@ def _random_imu(window: tuple[int, int] | None = None) -> Callable[[str, int, by
 def _episode_window(path: Path, episode: int) -> tuple[int, int]:
     from punctures.recorder.session_reader import read_session
 
-    labels = read_session(path).episodes[episode].labels
-    return int(labels["start_ns"]), int(labels["end_ns"])
+    read = read_session(path)
+    labels, offset = read.episodes[episode].labels, read.scan.clock_offset_ns
+    return int(labels["start_ns"]) + offset, int(labels["end_ns"]) + offset  # as log times
 
 
 def _copy(campaign: Path, tmp_path: Path) -> Path:

@@ -39,14 +39,18 @@ def test_info_agrees_with_the_mcap_library(campaign: Path) -> None:
     }
     assert {t["topic"]: t["messages"] for t in f["topics"]} == by_topic
     assert f["messages"] == stats.message_count and f["chunks"] == stats.chunk_count
-    assert (f["start_ns"], f["end_ns"]) == (stats.message_start_time, stats.message_end_time)
+    offset = f["log_time_offset_ns"]  # start and end are on the rig clock, log times not
+    assert offset > 0 and (f["start_ns"] + offset, f["end_ns"] + offset) == (
+        stats.message_start_time,
+        stats.message_end_time,
+    )
     assert f["duration_s"] == pytest.approx(
         (stats.message_end_time - stats.message_start_time) * 1e-9
     )
     assert f["compression"] == {"zstd": stats.chunk_count} and f["bytes"] == path.stat().st_size
     assert f["whole"] and f["statistics_agree"] is True and f["problems"] == []
     assert (f["episodes_complete"], f["episodes_incomplete"], f["episode_ids"]) == (2, 0, "0-1")
-    assert f["attachments"] == ["plan.yaml", "rig.json"] and f["format_version"] == "1"
+    assert f["attachments"] == ["plan.yaml", "rig.json"] and f["format_version"] == "2"
     assert {"/imu", "/pressure", "/valves", "/episodes"} <= set(by_topic)
     code, text, _ = cli_output(["recordings", "info", str(path)])
     assert code == 0

@@ -192,12 +192,13 @@ def test_recording_decodes_with_its_own_schemas(tmp_path, capsys, models):
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     setpoints = decoded[fmt.TOPIC_SETPOINTS]
     assert len(setpoints) == len(tl.holds)
+    offset = int(metadata[fmt.METADATA_CLOCK][fmt.CLOCK_OFFSET_KEY])  # log - rig time
     for (t, sp), h in zip(setpoints, tl.holds, strict=True):
-        assert t == sp.start_ns == h.start_ns and sp.end_ns == h.end_ns
+        assert t - offset == sp.start_ns == h.start_ns and sp.end_ns == h.end_ns
         assert list(sp.vented) == [x is None for x in h.targets_kpa]
         assert list(sp.target_kpa) == [0.0 if x is None else x for x in h.targets_kpa]
     events = decoded[fmt.TOPIC_EVENTS]
-    assert [(t, v.kind, v.text) for t, v in events] == [
+    assert [(t - offset, v.kind, v.text) for t, v in events] == [
         (e.t_ns, int(e.kind), e.text) for e in tl.events
     ]
     assert EventKind.RECOVERED in [EventKind(v.kind) for _, v in events]
@@ -211,7 +212,7 @@ def test_recording_decodes_with_its_own_schemas(tmp_path, capsys, models):
     )
     first = tl.holds[0].pressure
     t, p = decoded[fmt.TOPIC_PRESSURE][0]
-    assert t == first.t_ns[0] and list(p.counts) == first.counts[0].tolist()
+    assert t - offset == first.t_ns[0] and list(p.counts) == first.counts[0].tolist()
     assert (p.counts[0] - p.offset_counts) * p.scale_kpa == pytest.approx(first.kpa[0, 0])
     # the project's reader: the sweep's episodes complete, the summary in the metadata
     s = read_session(paths["mcap"])

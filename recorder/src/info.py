@@ -10,6 +10,7 @@ missing, so every figure is counted from the records read, not taken from a summ
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +40,9 @@ class FileInfo:
     library: str
     format_version: str  # of the recording format (punctures.session metadata)
     created_utc: str  # when the session was written (host clock)
-    start_ns: int | None  # first and last message log time (rig clock)
+    start_ns: int | None  # first and last message time (rig clock)
     end_ns: int | None
+    log_time_offset_ns: int  # MCAP log time - rig time: 0 before format 2 (rig-clock logs)
     duration_s: float
     messages: int
     chunks: int
@@ -120,6 +122,7 @@ def file_info(path: Path) -> FileInfo:
         created_utc=session.get("created_utc", ""),
         start_ns=scan.start_ns,
         end_ns=scan.end_ns,
+        log_time_offset_ns=scan.clock_offset_ns,
         duration_s=round(duration, 9),
         messages=sum(scan.message_counts.values()),
         chunks=scan.chunks,
@@ -165,8 +168,12 @@ def format_info(info: Info) -> str:
         if f.created_utc:
             lines.append(f"  created:     {f.created_utc} (host clock, UTC)")
         if f.start_ns is not None and f.end_ns is not None:
-            lines.append(f"  start:       {f.start_ns * 1e-9:.6f} s (rig clock)")
-            lines.append(f"  end:         {f.end_ns * 1e-9:.6f} s (rig clock)")
+            for what, when_ns in (("start", f.start_ns), ("end", f.end_ns)):
+                wall = f" = {_utc(when_ns + f.log_time_offset_ns)} (log time)"
+                lines.append(
+                    f"  {what + ':':<12} {when_ns * 1e-9:.6f} s (rig clock)"
+                    f"{wall if f.log_time_offset_ns else ''}"
+                )
         lines.append(f"  duration:    {f.duration_s:.3f} s")
         kinds = ", ".join(f"{k or 'none'}: {n}" for k, n in sorted(f.compression.items()))
         ratio = f", {f.chunk_bytes / f.uncompressed_bytes:.0%}" if f.uncompressed_bytes else ""
@@ -208,3 +215,10 @@ def _size(n: int) -> str:
         if value < 1024 or unit == "GiB":
             break
     return f"{value:.1f} {unit}"
+
+
+def _utc(t_ns: int) -> str:
+    """A log time (ns since 1970 UTC) to the microsecond, ISO 8601."""
+    seconds, ns = divmod(t_ns, 1_000_000_000)
+    when = datetime.fromtimestamp(seconds, tz=UTC) + timedelta(microseconds=ns // 1000)
+    return when.strftime("%Y-%m-%dT%H:%M:%S.%fZ")

@@ -25,7 +25,7 @@ MAX_CHUNK_BYTES = 1 << 31  # a chunk declaring more (uncompressed) is damage, no
 class ChannelMessages:
     """Messages of one channel in file order."""
 
-    log_time: np.ndarray  # int64 ns
+    log_time: np.ndarray  # int64 ns; rig clock once the scanner has taken the file's offset off
     sequence: np.ndarray  # uint32
     payloads: np.ndarray | list[bytes]  # (n, size) uint8 when all payloads have one size
 

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 PROFILE = ""  # no ROS profile: the messages are our own protobuf schemas
 LIBRARY_PREFIX = "softbot-punctures"
-FORMAT_VERSION = "1"  # of the layout described in docs/recording-format.md
-READABLE_FORMAT_VERSIONS = ("1",)  # recording format versions this toolkit reads
+FORMAT_VERSION = "2"  # of the layout described in docs/recording-format.md
+# 1: log times on the rig clock; 2: on the wall clock, the rig clock kept alongside
+# (`METADATA_CLOCK`). Readers take both to the rig clock (`McapScan.clock_offset_ns`).
+READABLE_FORMAT_VERSIONS = ("1", "2")  # recording format versions this toolkit reads
 
 TOPIC_IMU = "/imu"
 TOPIC_VALVES = "/valves"
@@ -21,6 +23,10 @@ TOPIC_EVENTS = "/events"  # closed-loop runs only
 
 METADATA_SESSION = "punctures.session"
 METADATA_RIG = "punctures.rig"
+# The rig clock beside the wall-clock log times: log_time = rig clock + the offset, both
+# in ns; written once, before the session's first chunk (format version 2).
+METADATA_CLOCK = "punctures.clock"
+CLOCK_OFFSET_KEY = "log_time_offset_ns"
 ATTACHMENT_PLAN = "plan.yaml"
 ATTACHMENT_RIG = "rig.json"
 

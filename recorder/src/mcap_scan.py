@@ -23,6 +23,12 @@ where the messages are, records are located without a Python loop per message
 `McapStream` yields the messages one batch of chunks at a time (per channel: log time,
 sequence and payload arrays, `ChannelMessages`) while its `scan` (an `McapScan`, the one
 result type) fills in; `scan_mcap` keeps every message of the file in `scan.messages`.
+Times: the messages' times come out on the rig clock. A recording of format version 2
+logs on the wall clock and says by how much it is ahead in its `punctures.clock` metadata
+record (written before its first chunk); the scanner takes that offset off every log
+time (`McapScan.clock_offset_ns`), so every reader works on the rig clock the episode
+boundaries use, for old files (offset 0) and new alike.
+
 Damage is a `kinds.ScanProblem` (a `ProblemKind` for code, a sentence for people); the
 walk goes on where it can and keeps every whole chunk before a cut.
 """
@@ -38,6 +44,7 @@ from typing import BinaryIO
 
 import numpy as np
 
+from punctures.recorder import mcap_format as fmt
 from punctures.recorder import mcap_records as rec
 from punctures.recorder.kinds import ProblemKind, ScanProblem
 from punctures.recorder.mcap_chunks import (
@@ -79,8 +86,9 @@ class McapScan:
     chunk_bytes: int = 0  # their compressed records
     chunk_uncompressed_bytes: int = 0
     message_counts: dict[int, int] = field(default_factory=dict)  # per channel id
-    start_ns: int | None = None  # smallest and largest message log time read
+    start_ns: int | None = None  # smallest and largest message time read (rig clock)
     end_ns: int | None = None
+    clock_offset_ns: int = 0  # MCAP log time - rig time (`punctures.clock`; 0 before v2)
     complete: bool = False  # Data End, summary, Footer and the closing magic were found
     readable_bytes: int = 0  # end of the last whole top-level record
     sha256: str = ""  # of the whole file
@@ -191,6 +199,10 @@ class _Batch:
                 return
             found = np.concatenate(offs), np.concatenate(lens)
         batch = group_messages(big, *found)
+        offset = stream.scan.clock_offset_ns
+        if offset:
+            for m in batch.values():
+                m.log_time -= offset
         stream._count(batch)
         yield batch
 
@@ -325,6 +337,8 @@ class McapStream:
         elif op == Op.METADATA:
             meta = rec.Metadata.parse(body)
             scan.metadata[meta.name] = meta.metadata
+            if meta.name == fmt.METADATA_CLOCK:
+                scan.clock_offset_ns = _clock_offset(meta.metadata)
         elif op == Op.ATTACHMENT:
             att = rec.Attachment.parse(body)
             if att.crc_ok:
@@ -404,6 +418,17 @@ class McapStream:
             except (ValueError, rec.RecordError):
                 return False
         return True
+
+
+def _clock_offset(values: dict[str, str]) -> int:
+    raw = values.get(fmt.CLOCK_OFFSET_KEY, "")
+    try:
+        return int(raw)
+    except ValueError:
+        raise rec.RecordError(
+            f"{fmt.METADATA_CLOCK} metadata has {fmt.CLOCK_OFFSET_KEY} {raw!r}, not a whole "
+            "number of ns"
+        ) from None
 
 
 def scan_mcap(path: str | Path) -> McapScan:

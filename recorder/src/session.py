@@ -15,6 +15,14 @@ Closed-loop runs (failure recovery) use the same writer: `write_holds` adds pres
 holds (`hold.HoldStream`: their setpoints on `/setpoints`, samples and valve switchings on
 the episode channels) and the host's events (`/events`, each with its `EventKind`), with
 the same schemas as every recording.
+
+Times: the samples carry the rig's clock (`EpisodeStream` times, boundaries' `start_ns`
+and `end_ns`); the file's MCAP log times are on the wall clock, so that Foxglove, `mcap
+info` and rerun show the day it was recorded: log time = rig time + one offset per
+session, fixed at the first chunk so that its first message is logged at the session's
+`created_utc` (the host clock, or `SOURCE_DATE_EPOCH`, or the sweep's: same-seed runs stay
+byte-identical), and written as the `punctures.clock` metadata record just before it. The
+rig clock, monotonic, advances the log times from there.
 """
 
 from __future__ import annotations
@@ -146,6 +154,7 @@ class SessionWriter:
         self.imu_messages = 0
         self.holds_written = 0
         self.events_written = 0
+        self.clock_offset_ns: int | None = None  # log time - rig time, set at the first chunk
         self.writer = McapWriter(path, library=f"{fmt.LIBRARY_PREFIX} {info.software_version}")
         w = self.writer
         schema = msg.schema_data(rig.n_chambers)
@@ -245,6 +254,7 @@ class SessionWriter:
             w.add_metadata(name, dict(values))
         # the attachments' creation time is the session's, so that it is fixed with it
         at = epoch_ns(created)
+        self._created_ns = at
         w.add_attachment(
             fmt.ATTACHMENT_PLAN, "application/yaml", info.plan_yaml.encode(), create_time=at
         )
@@ -253,6 +263,26 @@ class SessionWriter:
 
     # -- encoding -----------------------------------------------------------------------
 
+    def _start_clock(self, first_rig_ns: int) -> int:
+        """The log-time offset; the first call fixes it and writes `punctures.clock`."""
+        if self.clock_offset_ns is None:
+            offset = self._created_ns - int(first_rig_ns)
+            self.writer.add_metadata(
+                fmt.METADATA_CLOCK,
+                {
+                    fmt.CLOCK_OFFSET_KEY: str(offset),
+                    "log_time": "UTC ns since 1970 (host clock at the session's start, "
+                    "advanced by the rig clock)",
+                    "rig_clock": "ns; rig time = log_time - log_time_offset_ns",
+                },
+            )
+            self.clock_offset_ns = offset
+        return self.clock_offset_ns
+
+    def _wall(self, t_ns: np.ndarray) -> np.ndarray:
+        """Rig times as log times (`_start_clock` first)."""
+        return np.asarray(t_ns, dtype=np.int64) + (self.clock_offset_ns or 0)
+
     def _encode(
         self, stream: EpisodeStream, ep: PlannedEpisode
     ) -> tuple[bytes, np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
@@ -260,12 +290,13 @@ class SessionWriter:
         labels.update(start_ns=stream.start_ns, end_ns=stream.end_ns)
         batch = MessageBatch()
         ce = self.ch_episodes
+        start, end = (int(t) for t in self._wall(np.array([stream.start_ns, stream.end_ns])))
         batch.add(
             ce,
-            np.array([stream.start_ns]),
+            np.array([start]),
             encode_message(
                 ce,
-                stream.start_ns,
+                start,
                 2 * ep.episode_id,
                 msg.encode_boundary(boundary=msg.BEGIN, **labels),
             ),
@@ -279,7 +310,8 @@ class SessionWriter:
             p[f"gyro_{axis}"] = imu.gyro_counts[:, i]
         p["accel_scale"] = imu.accel_scale
         p["gyro_scale"] = imu.gyro_scale
-        batch.add(self.ch_imu, imu.t_ns, encode_messages(self.ch_imu, imu.t_ns, imu.seq, _bytes(p)))
+        t = self._wall(imu.t_ns)
+        batch.add(self.ch_imu, t, encode_messages(self.ch_imu, t, imu.seq, _bytes(p)))
         counts = {
             "imu_samples": n,
             "valve_events": self._add_valves(batch, stream.valves),
@@ -288,10 +320,10 @@ class SessionWriter:
         }
         batch.add(
             ce,
-            np.array([stream.end_ns]),
+            np.array([end]),
             encode_message(
                 ce,
-                stream.end_ns,
+                end,
                 2 * ep.episode_id + 1,
                 msg.encode_boundary(boundary=msg.END, **labels, **counts, **_quality(stream)),
             ),
@@ -305,7 +337,8 @@ class SessionWriter:
         pv["valve"] = msg.valve_to_proto(v.valve)
         pv["open"] = v.is_open
         vseq = np.arange(len(v), dtype=np.uint32)
-        batch.add(self.ch_valves, v.t_ns, encode_messages(self.ch_valves, v.t_ns, vseq, _bytes(pv)))
+        t = self._wall(v.t_ns)
+        batch.add(self.ch_valves, t, encode_messages(self.ch_valves, t, vseq, _bytes(pv)))
         return len(v)
 
     def _add_pressure(self, batch: MessageBatch, ps: PressureSamples | None) -> int:
@@ -316,11 +349,8 @@ class SessionWriter:
         pp["counts"] = ps.counts
         pp["scale_kpa"] = ps.scale_kpa
         pp["offset_counts"] = ps.offset_counts
-        batch.add(
-            self.ch_pressure,
-            ps.t_ns,
-            encode_messages(self.ch_pressure, ps.t_ns, ps.seq, _bytes(pp)),
-        )
+        t = self._wall(ps.t_ns)
+        batch.add(self.ch_pressure, t, encode_messages(self.ch_pressure, t, ps.seq, _bytes(pp)))
         return len(ps)
 
     def _add_force(self, batch: MessageBatch, fs: ForceSamples | None) -> int:
@@ -331,9 +361,8 @@ class SessionWriter:
         pf["counts"] = fs.counts
         pf["scale_n"] = fs.scale_n
         pf["offset_counts"] = fs.offset_counts
-        batch.add(
-            self.ch_force, fs.t_ns, encode_messages(self.ch_force, fs.t_ns, fs.seq, _bytes(pf))
-        )
+        t = self._wall(fs.t_ns)
+        batch.add(self.ch_force, t, encode_messages(self.ch_force, t, fs.seq, _bytes(pf)))
         return len(fs)
 
     # -- writing ------------------------------------------------------------------------
@@ -346,6 +375,7 @@ class SessionWriter:
         If anything raises (a write error, a second Ctrl-C) the episode is cut from the
         file again, so the file keeps whole episodes only.
         """
+        self._start_clock(stream.start_ns)  # kept if the episode is cut: it holds for the next
         records, times, bounds, channels, counts = self._encode(stream, ep)
         mark = self.writer.mark()
         try:
@@ -370,24 +400,30 @@ class SessionWriter:
         """
         if self.ch_setpoints is None or self.ch_events is None:
             raise ValueError("write_holds needs a SessionWriter opened with with_holds=True")
+        firsts = [h.start_ns for h in holds] + [e.t_ns for e in events]
+        if not firsts:
+            return
+        self._start_clock(min(firsts))
         batch = MessageBatch()
         for i, h in enumerate(holds):
             seq = self.holds_written + i
             data = msg.encode_setpoints(h.start_ns, h.end_ns, h.targets_kpa)
+            t = int(self._wall(np.array([h.start_ns]))[0])
             batch.add(
                 self.ch_setpoints,
-                np.array([h.start_ns]),
-                encode_message(self.ch_setpoints, h.start_ns, seq, data),
+                np.array([t]),
+                encode_message(self.ch_setpoints, t, seq, data),
             )
             self._add_pressure(batch, h.pressure)
             self._add_force(batch, h.force)
             self._add_valves(batch, h.valves)
         for i, e in enumerate(events):
             data = msg.encode_event(e.kind, e.text)
+            t = int(self._wall(np.array([e.t_ns]))[0])
             batch.add(
                 self.ch_events,
-                np.array([e.t_ns]),
-                encode_message(self.ch_events, e.t_ns, self.events_written + i, data),
+                np.array([t]),
+                encode_message(self.ch_events, t, self.events_written + i, data),
             )
         records, times, bounds, channels = batch.build()
         self.writer.write_chunk(records, times, channels, bounds[:-1])
