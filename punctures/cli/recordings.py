@@ -54,3 +54,27 @@ def info(
         echo_json(described.to_dict())
     else:
         typer.echo(format_info(described))
+
+
+@app.command()
+def layout(
+    path: Path | None = typer.Argument(
+        None, help="A recording or campaign folder to fit the layout to (its chamber count)."
+    ),
+    out: Path | None = typer.Option(None, "--out", help="Write the layout here (default: stdout)."),
+) -> None:
+    """Write the Foxglove layout for recordings: IMU in SI units, pressure, tip force,
+    valves and episodes (import it in Foxglove or Lichtblick; docs/viewer.md)."""
+    from punctures.datasets.catalog import write_atomic
+    from punctures.errors import InvalidInput
+    from punctures.recorder.kinds import N_CHAMBERS
+    from punctures.viewer.foxglove import chambers_of, layout_json
+
+    text = layout_json(chambers_of(path) if path is not None else N_CHAMBERS)
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    if not out.parent.is_dir():
+        raise InvalidInput("--out", f"{out.parent} is not a folder; create it or give another path")
+    write_atomic(out, text.encode())
+    typer.echo(f"wrote {out}", err=True)
