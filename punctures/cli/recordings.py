@@ -78,3 +78,19 @@ def layout(
         raise InvalidInput("--out", f"{out.parent} is not a folder; create it or give another path")
     write_atomic(out, text.encode())
     typer.echo(f"wrote {out}", err=True)
+
+
+@app.command()
+def ros2(
+    path: Path = typer.Argument(..., help="A session .mcap file."),
+    out: Path = typer.Option(..., "--out", help="The ROS 2 copy to write (a new .mcap file)."),
+) -> None:
+    """Write a copy of a session in ROS 2 messages and SI units (sensor_msgs Imu,
+    FluidPressure, JointState), which `rerun mcap convert` and Foxglove plot as they are."""
+    from punctures.errors import InvalidInput
+    from punctures.viewer.ros2 import export
+
+    if not path.is_file():
+        raise InvalidInput(str(path), "no such session file; give a session-NNNN.mcap")
+    counts = export(path, out)
+    typer.echo(f"wrote {out}: " + ", ".join(f"{t} {n}" for t, n in counts.items()), err=True)
