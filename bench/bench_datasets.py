@@ -9,6 +9,12 @@
    at a time (timed on the first 100,000 messages), and the ratio.
 3. Memory: peak RSS of a build in a fresh subprocess, for the paper's campaign and for
    one ten times larger (13,880 episodes). Target: the larger below twice the smaller.
+4. Reading a split (`split_format.read_split`): the largest split of that build, format 2
+   (fixed-size (6, L) `imu`, `label` an index) against the same rows written as format 1
+   wrote them (six variable-length axis columns, text labels; the same Parquet writer
+   options and row groups), alternately in this
+   process on one core, best of 5 by CPU time: IMU samples per CPU-second and the ratio.
+   Target: format 2 at least as fast as format 1.
 """
 
 from __future__ import annotations
@@ -115,6 +121,58 @@ def _stock_rate(session: Path) -> float:
     return n / (time.perf_counter() - start)
 
 
+def _as_format_1(src: Path, dst: Path) -> None:
+    """A format-2 split's rows as format 1 stored them (`split_format.BASE_SCHEMA`)."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from punctures.datasets import split_format as sf
+    from punctures.recorder.units import IMU_AXES
+
+    table = pq.read_table(src)
+    imu = table.column("imu").combine_chunks()
+    length = imu.type.value_type.list_size
+    block = imu.flatten().flatten().to_numpy().reshape(len(imu), len(IMU_AXES), length)
+    offsets = pa.array(np.arange(len(imu) + 1, dtype=np.int32) * length)
+    columns = {}
+    for name in sf.BASE_SCHEMA.names:
+        kind = sf.BASE_SCHEMA.field(name).type
+        if name in IMU_AXES:
+            flat = pa.array(block[:, IMU_AXES.index(name), :].reshape(-1))
+            columns[name] = pa.ListArray.from_arrays(offsets, flat).cast(kind)
+        elif name == "label":
+            index = table.column("label").to_numpy()
+            columns[name] = pa.array(np.array(sf.LABEL_NAMES, dtype=object)[index], kind)
+        elif name in table.column_names:
+            columns[name] = table.column(name).combine_chunks().cast(kind)
+    meta = dict(table.schema.metadata or {})
+    meta[sf.META_FORMAT_VERSION.encode()] = b"1"
+    old = pa.table(columns).replace_schema_metadata(meta)
+    row_group = pq.ParquetFile(src).metadata.row_group(0).num_rows  # the same row groups
+    pq.write_table(old, dst, row_group_size=row_group, **sf.WRITER_OPTIONS)
+
+
+def _read_split_rates(work: Path, runs: int = 5) -> tuple[float, float, int, int]:
+    """Best IMU samples per CPU-second reading the build's largest split as format 2 and
+    as format 1 (alternately), its rows and samples."""
+    from punctures.datasets.split_format import read_split
+
+    v2 = max(work.glob("rate-0/**/*.parquet"), key=lambda p: p.stat().st_size)
+    v1 = work / "split-format-1.parquet"
+    _as_format_1(v2, v1)
+    best = {v2: 0.0, v1: 0.0}
+    rows = samples = 0
+    for _ in range(runs):
+        for path in (v2, v1):
+            c0 = time.process_time()
+            split = read_split(path)
+            seconds = time.process_time() - c0
+            rows, samples = len(split.episode_id), len(split.accel_x.values)
+            best[path] = max(best[path], samples / seconds)
+    return best[v2], best[v1], rows, samples
+
+
 def _child_build(campaign: Path, catalog: Path) -> dict:
     env = dict(os.environ)
     out = subprocess.run(
@@ -140,6 +198,7 @@ def main() -> bool:
         try:
             wall, cpu, samples = _build_rate(paper, work)
             stock = _stock_rate(paper / "session-0001.mcap")
+            read_v2, read_v1, split_rows, split_samples = _read_split_rates(work)
         finally:
             os.sched_setaffinity(0, affinity)
         ok_rate = cpu >= TARGET_RATE
@@ -151,6 +210,13 @@ def main() -> bool:
         print(
             f"   stock mcap reader + protobuf decoder, per message: {stock:,.0f} samples/s "
             f"(wall); the build is {wall / stock:.0f}x faster"
+        )
+        ok_read = read_v2 >= read_v1
+        print(
+            f"   read_split, {split_rows} rows ({split_samples:,} IMU samples), one core, "
+            f"best of 5: format 2 {read_v2:,.0f} samples per CPU-second, format 1 "
+            f"{read_v1:,.0f}: {read_v2 / read_v1:.2f}x (target >= 1): "
+            f"{'ok' if ok_read else 'BELOW TARGET'}"
         )
         t1 = time.perf_counter()
         big = work / "rec" / "paper-dataset1-x10"
@@ -167,7 +233,7 @@ def main() -> bool:
             f"{big_run['seconds']:.1f} s): ratio {ratio:.2f} (target < 2): "
             f"{'ok' if ok_mem else 'ABOVE TARGET'}"
         )
-        return ok_rate and ok_mem
+        return ok_rate and ok_mem and ok_read
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

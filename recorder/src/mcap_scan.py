@@ -161,7 +161,7 @@ class _HashingReader:
 class _OpenChunk:
     inner: bytes  # decompressed, CRC checked
     start: int  # byte offset of the Chunk record in the file
-    found: tuple[np.ndarray, np.ndarray] | None  # (offsets, lengths), None: use the chain
+    index: np.ndarray | None  # its Message Index offsets (sorted uint64, as stored), or None
 
 
 class _Batch:
@@ -183,14 +183,20 @@ class _Batch:
         if not chunks:
             return
         big = chunks[0].inner if len(chunks) == 1 else b"".join(c.inner for c in chunks)
+        arr = np.frombuffer(big, np.uint8)
         found = None
-        if all(c.found is None for c in chunks):
-            found = chain_positions(np.frombuffer(big, np.uint8))
-        if found is None:
+        if all(c.index is None for c in chunks):
+            found = chain_positions(arr)
+        elif all(c.index is not None and len(c.index) for c in chunks):
+            found = _tiling(arr, chunks)
+        if found is None:  # one chunk at a time: an odd writer, a damaged index, old files
             offs, lens, base = [], [], 0
             for c in chunks:
-                f = c.found or chain_positions(np.frombuffer(c.inner, np.uint8))
-                f = f or stream._slow(c.inner, c.start)
+                if c.index is not None:
+                    f = stream._indexed(c)
+                else:
+                    f = chain_positions(np.frombuffer(c.inner, np.uint8))
+                    f = f or stream._slow(c.inner, c.start)
                 if f is not None:
                     offs.append(f[0] + base)
                     lens.append(f[1])
@@ -367,20 +373,20 @@ class McapStream:
         scan.compression[chunk.compression] = scan.compression.get(chunk.compression, 0) + 1
         scan.chunk_bytes += len(chunk.records)
         scan.chunk_uncompressed_bytes += len(inner)
-        found: tuple[np.ndarray, np.ndarray] | None = None
-        if index_offsets:
-            arr = np.frombuffer(inner, np.uint8)
-            raw = np.sort(np.concatenate(index_offsets))  # a repeat fails `_between`
-            if len(raw) and int(raw[-1]) + 9 <= len(arr):  # uint64: no negative offset
-                offs = raw.astype(np.int64)
-                lens = record_lengths(arr, offs).astype(np.int64)
-                if self._between(inner, offs, lens):
-                    found = offs, lens
-            if found is None:
-                found = self._slow(inner, start)
-                if found is None:
-                    return None
-        return _OpenChunk(inner, start, found)
+        raw = np.sort(np.concatenate(index_offsets)) if index_offsets else None
+        return _OpenChunk(inner, start, raw)  # a repeated offset fails the checks
+
+    def _indexed(self, c: _OpenChunk) -> tuple[np.ndarray, np.ndarray] | None:
+        """Record positions of one chunk from its Message Index offsets, checked against
+        the chunk (records between them read, `_between`), else by walking it."""
+        raw = c.index
+        arr = np.frombuffer(c.inner, np.uint8)
+        if raw is not None and len(raw) and int(raw[-1]) + 9 <= len(arr):  # uint64: no < 0
+            offs = raw.astype(np.int64)
+            lens = record_lengths(arr, offs).astype(np.int64)
+            if self._between(c.inner, offs, lens):
+                return offs, lens
+        return self._slow(c.inner, c.start)
 
     def _slow(self, inner: bytes, start: int) -> tuple[np.ndarray, np.ndarray] | None:
         """Walk a chunk record by record (other record kinds inside it, odd writers)."""
@@ -418,6 +424,32 @@ class McapStream:
             except (ValueError, rec.RecordError):
                 return False
         return True
+
+
+def _tiling(arr: np.ndarray, chunks: list[_OpenChunk]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Record positions in a batch of indexed chunks (`arr`: their records laid end to
+    end) when their Message Index offsets tile every chunk exactly with Message records,
+    as our writer and the stock one write them; None otherwise (checked chunk by chunk
+    then). One set of numpy calls for the batch, not one per chunk."""
+    sizes = np.array([len(c.inner) for c in chunks], np.int64)
+    bases = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    if any(int(c.index[-1]) + 9 > len(c.inner) for c in chunks):  # type: ignore[index]
+        return None  # an offset past its chunk (a damaged index; uint64, so never < 0)
+    counts = np.array([len(c.index) for c in chunks], np.int64)  # type: ignore[arg-type]
+    offs = np.concatenate([c.index for c in chunks]).astype(np.int64)  # type: ignore[misc]
+    offs += np.repeat(bases, counts)
+    lens = record_lengths(arr, offs).astype(np.int64)
+    ends = offs + 9 + lens
+    firsts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    if (
+        ends[-1] != len(arr)
+        or not np.array_equal(ends[:-1], offs[1:])
+        or not np.array_equal(offs[firsts], bases)
+        or np.any(arr[offs] != Op.MESSAGE)
+        or np.any(lens < rec.MESSAGE_HEADER_SIZE - 9)
+    ):
+        return None
+    return offs, lens
 
 
 def _clock_offset(values: dict[str, str]) -> int:
