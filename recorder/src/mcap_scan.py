@@ -187,7 +187,7 @@ class _Batch:
         found = None
         if all(c.index is None for c in chunks):
             found = chain_positions(arr)
-        elif all(c.index is not None and len(c.index) for c in chunks):
+        else:
             found = _tiling(arr, chunks)
         if found is None:  # one chunk at a time: an odd writer, a damaged index, old files
             offs, lens, base = [], [], 0
@@ -431,12 +431,15 @@ def _tiling(arr: np.ndarray, chunks: list[_OpenChunk]) -> tuple[np.ndarray, np.n
     end) when their Message Index offsets tile every chunk exactly with Message records,
     as our writer and the stock one write them; None otherwise (checked chunk by chunk
     then). One set of numpy calls for the batch, not one per chunk."""
+    indexes = [c.index for c in chunks if c.index is not None and len(c.index)]
+    if len(indexes) != len(chunks):
+        return None  # a chunk without its index, or with an empty one
     sizes = np.array([len(c.inner) for c in chunks], np.int64)
     bases = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-    if any(int(c.index[-1]) + 9 > len(c.inner) for c in chunks):  # type: ignore[index]
+    if any(int(ix[-1]) + 9 > size for ix, size in zip(indexes, sizes.tolist(), strict=True)):
         return None  # an offset past its chunk (a damaged index; uint64, so never < 0)
-    counts = np.array([len(c.index) for c in chunks], np.int64)  # type: ignore[arg-type]
-    offs = np.concatenate([c.index for c in chunks]).astype(np.int64)  # type: ignore[misc]
+    counts = np.array([len(ix) for ix in indexes], np.int64)
+    offs = np.concatenate(indexes).astype(np.int64)
     offs += np.repeat(bases, counts)
     lens = record_lengths(arr, offs).astype(np.int64)
     ends = offs + 9 + lens
