@@ -19,9 +19,7 @@ episode per chamber and case) and lowers the recipes' required counts accordingl
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 from punctures.apps import workflow
@@ -31,6 +29,7 @@ from punctures.datasets.recipes import Recipe, Requirements, load_recipe
 from punctures.errors import InvalidInput
 from punctures.pipeline.evaluation import EvaluationTarget
 from punctures.pipeline.model_store import save_models
+from punctures.progress import Progress, ProgressLike, Task, as_progress
 from punctures.recorder.plans import Plan, load_plan
 from punctures.recorder.runner import record_campaign
 from punctures.recorder.sim.profiles import load_profile
@@ -72,9 +71,11 @@ def reproduce(
     quick: bool = False,
     seed: int = 0,
     profile: str | None = None,
-    progress: Callable[[str], None] | None = workflow.stderr,
+    progress: ProgressLike = workflow.stderr,
 ) -> tuple[Evaluation, Path, dict[str, float]]:
-    """Run the four stages; returns the evaluation, the report path and stage times (s)."""
+    """Run the four stages; returns the evaluation, the report path and stage times (s).
+    `progress` counts the stages and, inside each, what the stage counts."""
+    shown = as_progress(progress)
     profile = profile or REPRODUCE_PROFILE
     load_profile(profile)  # a bad profile is refused before anything is written
     rig_spec = f"sim:profile={profile}"
@@ -91,6 +92,13 @@ def reproduce(
     elif out.exists():
         raise InvalidInput("--out", f"{out} is a file; give a new folder")
     out.mkdir(parents=True, exist_ok=True)
+    with shown.task("reproduce", 4, "stages") as stages:
+        return _stages(out, quick, seed, rig_spec, shown, stages)
+
+
+def _stages(
+    out: Path, quick: bool, seed: int, rig_spec: str, shown: Progress, stages: Task
+) -> tuple[Evaluation, Path, dict[str, float]]:
     times: dict[str, float] = {}
     start = time.perf_counter()
     folders = []
@@ -105,10 +113,11 @@ def reproduce(
             seed=seed,
             rig_spec=rig_spec,
             resume=(folder / "campaign.yaml").exists(),
-            progress=sys.stderr if progress else None,
+            progress=shown,
         )
         folders.append(folder)
     times["record"] = time.perf_counter() - start
+    stages.advance()
 
     start = time.perf_counter()
     catalog = out / "catalog.yaml"
@@ -116,21 +125,20 @@ def reproduce(
         recipe = load_recipe(recipe_name)
         if quick:
             recipe = scaled_recipe(recipe)
-        result = build_dataset(recipe, [folder], VERSION, catalog)
-        if progress:
-            progress(f"dataset {result.entry.ref}: {result.entry.rows} episodes ({result.status})")
+        result = build_dataset(recipe, [folder], VERSION, catalog, progress=shown)
+        shown.say(f"dataset {result.entry.ref}: {result.entry.rows} episodes ({result.status})")
     times["datasets"] = time.perf_counter() - start
+    stages.advance()
 
     start = time.perf_counter()
-    models = workflow.train(
-        f"dataset1@{VERSION}", f"severity@{VERSION}", catalog, progress=progress
-    )
+    models = workflow.train(f"dataset1@{VERSION}", f"severity@{VERSION}", catalog, progress=shown)
     save_models(models, out / "models")
     times["train"] = time.perf_counter() - start
+    stages.advance()
 
     start = time.perf_counter()
     targets = [EvaluationTarget(f"{r}@{VERSION}") for r in RECIPES]
-    evaluation = workflow.evaluate(models, targets, catalog, progress=progress)
+    evaluation = workflow.evaluate(models, targets, catalog, progress=shown)
     if quick:
         evaluation.caveat = (
             "A quick run (`--quick`): every campaign is a tenth of the paper's, so these numbers "
@@ -138,4 +146,5 @@ def reproduce(
         )
     report = write_report(evaluation, out / "report")
     times["evaluate"] = time.perf_counter() - start
+    stages.advance()
     return evaluation, report, times

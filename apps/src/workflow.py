@@ -7,7 +7,7 @@ these, so the command line and the Python API do the same thing.
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -24,11 +24,7 @@ from punctures.pipeline.evaluation import (
 from punctures.pipeline.model_store import ModelSet
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.training import TrainConfig, paper_features, train_detectors
-
-
-def _say(progress: Callable[[str], None] | None, text: str) -> None:
-    if progress:
-        progress(text)
+from punctures.progress import ProgressLike, as_progress
 
 
 def stderr(text: str) -> None:
@@ -40,18 +36,19 @@ def train(
     severity_ref: str | None = None,
     catalog: Path | None = None,
     config: TrainConfig | None = None,
-    progress: Callable[[str], None] | None = stderr,
+    progress: ProgressLike = stderr,
 ) -> ModelSet:
     """Train detectors on `NAME@VERSION`'s training split (working episodes only) and,
-    with `severity_ref`, the severity model on that dataset's training split."""
+    with `severity_ref`, the severity model on that dataset's training split; `progress`
+    gets the steps and counts the fits (`punctures.progress`)."""
+    shown = as_progress(progress)
     config = config or TrainConfig()
     train_set, entry = open_episodes(detection_ref, catalog, default_split="train")
     sev = open_episodes(severity_ref, catalog, default_split="train") if severity_ref else None
-    _say(
-        progress,
+    shown.say(
         f"training detectors on {train_set.name}: {len(train_set)} episodes, {int((~train_set.is_punctured).sum())} working",
     )
-    detectors = train_detectors(train_set, config)
+    detectors = train_detectors(train_set, config, shown)
     info = {
         "ref": entry.ref,
         "split": train_set.name,
@@ -66,7 +63,7 @@ def train(
     severity = None
     if sev is not None:
         sev_set, sev_entry = sev
-        _say(progress, f"training the severity model on {sev_set.name}: {len(sev_set)} episodes")
+        shown.say(f"training the severity model on {sev_set.name}: {len(sev_set)} episodes")
         severity = SeverityModel(n_features=config.n_features).fit(
             paper_features(sev_set, config), sev_set
         )
@@ -87,13 +84,14 @@ def evaluate(
     targets: Sequence[EvaluationTarget | str],
     catalog: Path | None = None,
     simulated: bool | None = None,
-    progress: Callable[[str], None] | None = stderr,
+    progress: ProgressLike = stderr,
 ) -> Evaluation:
     """Evaluate on each target (`NAME@VERSION[:split]`, test split by default, with the
     paper rule's multiplier; a plain string is `EvaluationTarget.parse`d): detection sets
     by every detector, the severity set (pressure, several diameters) by the severity model."""
     if not targets:
         raise InvalidInput("--on", "give at least one dataset version, e.g. --on dataset1@1.0.0")
+    shown = as_progress(progress)
     detection: dict[str, EpisodeSet] = {}
     thresh: dict[str, float] = {}
     severity = None
@@ -122,13 +120,13 @@ def evaluate(
                 raise InvalidInput(
                     ref, "is a severity set; a paper threshold applies to detection sets only"
                 )
-            _say(progress, f"severity model on {episodes.name}: {len(episodes)} episodes")
+            shown.say(f"severity model on {episodes.name}: {len(episodes)} episodes")
             severity = evaluate_severity(models.severity, episodes, models.config, episodes.name)
         else:
             detection[entry.name] = episodes
             thresh[entry.name] = target.resolved_thresh(entry.recipe)
-    _say(progress, f"detectors on {', '.join(detection) or 'nothing'}")
-    results = evaluate_detectors(models.detectors, detection, models.config, thresh)
+    shown.say(f"detectors on {', '.join(detection) or 'nothing'}")
+    results = evaluate_detectors(models.detectors, detection, models.config, thresh, shown)
     return Evaluation(
         models,
         results,

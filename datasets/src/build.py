@@ -22,10 +22,8 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +52,7 @@ from punctures.datasets.recipes import Recipe, check_name
 from punctures.datasets.splits import assign
 from punctures.errors import DamagedData, InvalidInput
 from punctures.locks import Locked, exclusive, pid_alive
+from punctures.progress import ProgressLike, as_progress
 from punctures.recorder.campaign_dir import session_files
 from punctures.timestamps import created_utc
 
@@ -92,7 +91,7 @@ def build_dataset(
     catalog_path: Path,
     *,
     name: str | None = None,
-    progress: Callable[[str], None] | None = None,
+    progress: ProgressLike = None,
     engine: Engine | None = None,
     duplicates: Duplicates = Duplicates.REFUSE,
 ) -> BuildResult:
@@ -157,15 +156,16 @@ def _build(
     version: str,
     catalog: Catalog,
     work: Path,
-    progress: Callable[[str], None] | None,
+    progress: ProgressLike,
     engine: Engine,
     duplicates: Duplicates = Duplicates.REFUSE,
 ) -> BuildResult:
     """The two passes of the module docstring, step by step, inside the folder `work`."""
     report = ReadReport()
-    say = progress or (lambda _text: None)
+    shown = as_progress(progress)
+    say = shown.say
     ref = f"{name}@{version}"
-    selected = select_rows(recipe, folders, report, work / "rows", say, engine, duplicates)
+    selected = select_rows(recipe, folders, report, work / "rows", shown, engine, duplicates)
     _check_inputs(report, folders, selected.rates, recipe)
     left_out = report.left_out + selected.left_out
     _check_requirements(recipe, ref, selected.labels, left_out, report)
@@ -437,8 +437,3 @@ def _register(catalog: Catalog, entry: DatasetEntry, built: Path) -> tuple[str, 
         current.entries.append(entry)
         save_catalog(current)
         return "created", []
-
-
-def stderr_progress(text: str) -> None:
-    sys.stderr.write(text + "\n")
-    sys.stderr.flush()

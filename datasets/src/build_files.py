@@ -17,9 +17,8 @@ and the dropped copies are left out with the reason.
 from __future__ import annotations
 
 import os
-import time
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
@@ -41,6 +40,7 @@ from punctures.datasets.reader import (
 )
 from punctures.datasets.recipes import Recipe, Window
 from punctures.errors import DamagedData
+from punctures.progress import ProgressLike, as_progress
 from punctures.recorder.kinds import Valve
 
 BATCH_EPISODES = 64
@@ -204,7 +204,7 @@ def select_rows(
     folders: list[Path],
     report: ReadReport,
     rows_dir: Path,
-    say: Callable[[str], None],
+    say: ProgressLike,
     engine: Engine,
     duplicates: Duplicates = Duplicates.REFUSE,
 ) -> Selected:
@@ -224,17 +224,20 @@ def select_rows(
         if files:
             ends[k] = folder
     parts: list[FilePart] = []
-    last_note = time.monotonic()
-    for part in engine.map(read_file, tasks):
-        parts.append(part)
-        if time.monotonic() - last_note > 2.0:
-            last_note = time.monotonic()
-            say(f"read {len(parts)} of {len(tasks)} files")
+    shown = as_progress(say)
+    with shown.task("read", len(tasks), "files") as bar:
+        for part in engine.map(read_file, tasks):
+            parts.append(part)
+            bar.advance()
     again = _drop_duplicates(tasks, parts, ends, duplicates)
     if again:
-        say(f"reading {len(again)} files again without the duplicated episodes")
-        for k, part in zip(again, engine.map(read_file, [tasks[k] for k in again]), strict=True):
-            parts[k] = part
+        shown.say(f"reading {len(again)} files again without the duplicated episodes")
+        with shown.task("read again", len(again), "files") as bar:
+            for k, part in zip(
+                again, engine.map(read_file, [tasks[k] for k in again]), strict=True
+            ):
+                parts[k] = part
+                bar.advance()
     selected = Selected([])
     seen: set[int] = set()
     for n, part in enumerate(parts):

@@ -24,6 +24,7 @@ from punctures.pipeline.kinds import FeatureSet
 from punctures.pipeline.severity import SeverityModel
 from punctures.pipeline.thresholds import DEFAULT_PAPER_THRESH, Rule, batch_relative_threshold
 from punctures.pipeline.training import TrainConfig, TrainedDetector, feature_views, paper_features
+from punctures.progress import ProgressLike, as_progress
 
 
 @dataclass(frozen=True)
@@ -128,13 +129,16 @@ def evaluate_detectors(
     datasets: dict[str, EpisodeSet],
     config: TrainConfig,
     paper_thresh: Mapping[str, float] | None = None,
+    progress: ProgressLike = None,
 ) -> list[DetectionResult]:
     """Every detector on every dataset, by both threshold rules where they apply.
 
     `paper_thresh` gives the paper rule's `thresh` per dataset (see `EvaluationTarget`);
-    a dataset it does not name gets `DEFAULT_PAPER_THRESH`.
+    a dataset it does not name gets `DEFAULT_PAPER_THRESH`. `progress` counts the
+    (dataset, detector) scorings.
     """
     out: list[DetectionResult] = []
+    bar = as_progress(progress).task("scored", len(datasets) * len(trained), "detectors")
     for name, episodes in datasets.items():
         views = feature_views(episodes, config)
         thresh = (paper_thresh or {}).get(name, DEFAULT_PAPER_THRESH)
@@ -155,6 +159,8 @@ def evaluate_detectors(
                         episode_id=episodes.episode_id,
                     )
                 )
+            bar.advance()
+    bar.close()
     return out
 
 

@@ -34,6 +34,7 @@ from punctures.pipeline.selection import (
 )
 from punctures.pipeline.signals import Preparation, lowpass, segments
 from punctures.pipeline.thresholds import deployable_threshold
+from punctures.progress import ProgressLike, as_progress
 from punctures.validate import check_int, check_range
 
 PAPER_DETECTORS = (DetectorKind.OCSVM, DetectorKind.IFOREST, DetectorKind.AUTOENCODER)
@@ -213,8 +214,11 @@ def _fit_with_threshold(
     return detector, threshold, metrics
 
 
-def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetector]:
-    """Fit every configured detector on the working episodes of `train`."""
+def train_detectors(
+    train: EpisodeSet, config: TrainConfig, progress: ProgressLike = None
+) -> list[TrainedDetector]:
+    """Fit every configured detector on the working episodes of `train`; `progress`
+    counts the fits (`punctures.progress`)."""
     working = ~train.is_punctured
     if working.sum() < 2 * config.folds:
         raise InvalidInput(
@@ -231,19 +235,26 @@ def train_detectors(train: EpisodeSet, config: TrainConfig) -> list[TrainedDetec
             selections[name] = working_only_selection(features[working], config.n_features)
     chambers = train.chamber[working]
     out: list[TrainedDetector] = []
-    for name in config.detectors:
-        own = detector_class(name).feature_set
-        if own != FeatureSet.PAPER60:
-            data = views.own(own)
-            X, P = data[working], data[~working]
-            fit = _fit_with_threshold(name, X, chambers, config, OWN_FEATURES[own], P)
-            det, thr, metrics = fit
-            out.append(TrainedDetector(name, det, own, None, thr, metrics))
-            continue
-        for sel_name, sel in selections.items():
-            columns = list(sel.indices)
-            X, P = features[working][:, columns], features[~working][:, columns]
-            det, thr, metrics = _fit_with_threshold(name, X, chambers, config, sel.names, P)
-            key = detector_key(name, sel_name)
-            out.append(TrainedDetector(key, det, FeatureSet.PAPER60, sel, thr, metrics))
+    fits = sum(
+        1 if detector_class(n).feature_set != FeatureSet.PAPER60 else len(selections)
+        for n in config.detectors
+    )
+    with as_progress(progress).task("trained", fits, "detectors") as bar:
+        for name in config.detectors:
+            own = detector_class(name).feature_set
+            if own != FeatureSet.PAPER60:
+                data = views.own(own)
+                X, P = data[working], data[~working]
+                fit = _fit_with_threshold(name, X, chambers, config, OWN_FEATURES[own], P)
+                det, thr, metrics = fit
+                out.append(TrainedDetector(name, det, own, None, thr, metrics))
+                bar.advance()
+                continue
+            for sel_name, sel in selections.items():
+                columns = list(sel.indices)
+                X, P = features[working][:, columns], features[~working][:, columns]
+                det, thr, metrics = _fit_with_threshold(name, X, chambers, config, sel.names, P)
+                key = detector_key(name, sel_name)
+                out.append(TrainedDetector(key, det, FeatureSet.PAPER60, sel, thr, metrics))
+                bar.advance()
     return out

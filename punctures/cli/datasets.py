@@ -67,10 +67,11 @@ def build(
 
     The same bytes whatever reads the files: this process, --workers N, or a cluster."""
     from punctures.cluster import open_engine
-    from punctures.datasets.build import build_dataset, stderr_progress
+    from punctures.datasets.build import build_dataset
     from punctures.datasets.build_files import Duplicates
     from punctures.datasets.recipes import load_recipe
     from punctures.errors import InvalidInput
+    from punctures.progress import open_progress
 
     try:
         keep = Duplicates(duplicates)
@@ -82,14 +83,14 @@ def build(
         workers = 1  # a build reads in this process unless told otherwise
     spec = cluster_spec(workers, cluster, scheduler_file)
     r = load_recipe(recipe)
-    with open_engine(spec, stderr_progress) as engine:
+    with open_progress() as shown, open_engine(spec, shown) as engine:
         result = build_dataset(
             r,
             list(sources),
             version,
             _catalog_path(catalog),
             name=name,
-            progress=stderr_progress,
+            progress=shown,
             engine=engine,
             duplicates=keep,
         )

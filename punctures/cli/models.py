@@ -15,6 +15,7 @@ from punctures.cli.options import (
     echo_json,
 )
 from punctures.errors import InvalidInput
+from punctures.progress import open_progress
 from punctures.validate import check_output_dir
 
 CATALOG = typer.Option(
@@ -65,8 +66,10 @@ def train(
             option, "one training runs in this process; give --seeds or --configs to train several"
         )
     check_output_dir("--out", out)
-    models = workflow.train(dataset, severity, catalog)
-    save_models(models, out)
+    with open_progress() as shown:
+        models = workflow.train(dataset, severity, catalog, progress=shown)
+        shown.say(f"saving the models into {out}")
+        save_models(models, out)
     summary = {
         "models": str(out),
         "dataset": models.dataset,
@@ -149,8 +152,10 @@ def evaluate(
     targets = [EvaluationTarget.parse(text) for text in on]
     loaded = load_models(models)
     check_output_dir("--report", report)
-    evaluation = workflow.evaluate(loaded, targets, catalog)
-    path = write_report(evaluation, report)
+    with open_progress() as shown:
+        evaluation = workflow.evaluate(loaded, targets, catalog, progress=shown)
+        shown.say(f"writing the report into {report}")
+        path = write_report(evaluation, report)
     rows = side_by_side(evaluation)
     if json:
         echo_json(side_by_side_records(rows))

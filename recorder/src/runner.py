@@ -22,15 +22,32 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, Any
 
 from punctures.errors import InvalidInput
+from punctures.progress import Progress, ProgressLike, Task, as_progress
 from punctures.recorder.campaign_recorder import CampaignRecorder
 from punctures.recorder.plans import Plan, PlannedEpisode
 from punctures.recorder.realtime import realtime_section
 from punctures.recorder.rig import EpisodeRequest, Rig
 from punctures.recorder.rigs import campaign_rig, is_simulated, open_rig, rig_chambers
 from punctures.recorder.session import Pacer, PaceStats
+
+if TYPE_CHECKING:
+    from punctures.recorder.streams import EpisodeStream
+
+
+@dataclass(frozen=True)
+class WrittenEpisode:
+    """An episode just written: its data, the labels it has in the file, and the file."""
+
+    stream: EpisodeStream
+    labels: dict[str, Any]
+    session: Path
+
+
+# Called with each episode once it is on disk (`record --view`); it must return at once.
+EpisodeObserver = Callable[[WrittenEpisode], object]
 
 
 @dataclass
@@ -48,32 +65,6 @@ class RecordResult:
 
     def __post_init__(self) -> None:
         self.complete = self.done_before + self.recorded == self.planned
-
-
-class Progress:
-    """Episodes done, rate and time left on stderr: one updating line on a terminal,
-    a line every few seconds otherwise (logs, CI)."""
-
-    def __init__(self, total: int, done: int, stream: TextIO) -> None:
-        self.total, self.start_done, self.stream = total, done, stream
-        self.t0 = time.monotonic()
-        self.last = 0.0
-        self.tty = stream.isatty()
-
-    def update(self, done: int, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self.last < (0.25 if self.tty else 5.0):
-            return
-        self.last = now
-        n = done - self.start_done
-        rate = n / max(now - self.t0, 1e-9)
-        left = (self.total - done) / rate if rate > 0 else float("inf")
-        eta = f"{left:,.0f} s left" if left != float("inf") else "time left unknown"
-        line = f"recorded {done}/{self.total} episodes, {rate:.1f} episodes/s, {eta}"
-        self.stream.write(("\r" + line + "   ") if self.tty else line + "\n")
-        if force and self.tty:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 class StopFlag:
@@ -108,11 +99,12 @@ def record_campaign(
     seed: int = 0,
     resume: bool = False,
     realtime: bool = False,
-    progress: TextIO | None = None,
+    progress: ProgressLike = None,
     confirm: Callable[[str], None] | None = None,
     limit: int | None = None,
     created_utc: str = "",
     priority: bool = True,
+    observer: EpisodeObserver | None = None,
 ) -> RecordResult:
     """Record `plan` into `out` (created, or resumed with `resume`). See module docstring.
 
@@ -120,7 +112,9 @@ def record_campaign(
     operator on rigs that need one (default: `input()`); `created_utc` is the session's
     creation time ("": now, or SOURCE_DATE_EPOCH; a sweep gives its own). In real time
     the paced loop asks for real-time scheduling (`realtime.realtime_section`) unless
-    `priority` is False (the benchmark's baseline).
+    `priority` is False (the benchmark's baseline). `progress` shows episodes done,
+    rate and time left (`punctures.progress`), stopped while an operator prompt waits;
+    `observer` sees each episode once it is written (it must return at once).
     """
     if not is_simulated(rig_spec) and plan.simulator_only():
         raise InvalidInput(
@@ -128,6 +122,7 @@ def record_campaign(
             f"{', '.join(plan.simulator_only())}: only the simulated rig can apply this; "
             "record the plan with --rig sim or remove the option",
         )
+    shown = as_progress(progress)
     # A serial rig is opened first: the campaign is known by the board it reports
     # (`rigs.campaign_rig`), not by its port; the simulated rig starts where it stands.
     device = None if is_simulated(rig_spec) else open_rig(rig_spec, seed=seed)
@@ -148,20 +143,20 @@ def record_campaign(
         )
         t0 = time.monotonic()
         if campaign.complete:
-            return _already_complete(plan, out, campaign.total, progress)
+            return _already_complete(plan, out, campaign.total, shown)
         todo = campaign.todo(limit)
         rig = device or _open_rig(campaign, rig_spec, seed, realtime)
         _open_session(campaign, rig, todo)
-        bar = Progress(campaign.total, campaign.done, progress) if progress else None
+        bar = shown.task("recorded", campaign.total, "episodes", done=campaign.done)
         stop = StopFlag()
         pacer = Pacer(stop_requested=lambda: stop.requested) if realtime else None
-        with _paced_section(pacer, priority, progress):
+        with _paced_section(pacer, priority, shown):
             interrupted = _record_blocks(
-                _Run(plan, campaign, rig, stop, pacer, bar, progress, confirm), todo
+                _Run(plan, campaign, rig, stop, pacer, bar, shown, confirm, observer), todo
             )
         _close_session(campaign)
-        if bar:
-            bar.update(campaign.done + campaign.episodes_written, force=True)
+        bar.update(campaign.done + campaign.episodes_written)
+        bar.close()
         return RecordResult(
             out,
             campaign.path,
@@ -176,7 +171,7 @@ def record_campaign(
 
 
 @contextlib.contextmanager
-def _paced_section(pacer: Pacer | None, priority: bool, progress: TextIO | None) -> Iterator[None]:
+def _paced_section(pacer: Pacer | None, priority: bool, progress: Progress) -> Iterator[None]:
     """Real time: the block loop at real-time priority where permitted (one warning
     line where not), with the collector kept off what exists already."""
     if pacer is None:
@@ -184,14 +179,13 @@ def _paced_section(pacer: Pacer | None, priority: bool, progress: TextIO | None)
         return
     with realtime_section(priority=priority) as scheduling:
         pacer.stats.scheduling = scheduling.policy
-        if progress and scheduling.warning():
-            progress.write(scheduling.warning() + "\n")
+        if scheduling.warning():
+            progress.say(scheduling.warning())
         yield
 
 
-def _already_complete(plan: Plan, out: Path, total: int, progress: TextIO | None) -> RecordResult:
-    if progress:
-        progress.write(f"campaign {plan.name} in {out} is already complete ({total} episodes)\n")
+def _already_complete(plan: Plan, out: Path, total: int, progress: Progress) -> RecordResult:
+    progress.say(f"campaign {plan.name} in {out} is already complete ({total} episodes)")
     return RecordResult(out, None, total, total, 0, False, 0, 0.0)
 
 
@@ -227,9 +221,10 @@ class _Run:
     rig: Rig
     stop: StopFlag
     pacer: Pacer | None
-    bar: Progress | None
-    progress: TextIO | None
+    bar: Task
+    progress: Progress
     confirm: Callable[[str], None] | None
+    observer: EpisodeObserver | None = None
 
 
 def _record_blocks(run: _Run, todo: list[PlannedEpisode]) -> bool:
@@ -261,8 +256,10 @@ def _record_group(run: _Run, group: list[PlannedEpisode]) -> None:
     requests = [EpisodeRequest(e.protocol, e.chamber, e.condition) for e in group]
     for ep, stream in zip(group, run.rig.run_many(requests), strict=False):
         run.campaign.write(stream, ep, run.pacer)
-        if run.bar:
-            run.bar.update(run.campaign.done + run.campaign.episodes_written)
+        if run.observer is not None:
+            labels = run.campaign.labels_of(stream, ep)
+            run.observer(WrittenEpisode(stream, labels, run.campaign.path))
+        run.bar.update(run.campaign.done + run.campaign.episodes_written)
         if run.stop.requested:
             break
 
@@ -276,19 +273,21 @@ def _close_session(campaign: CampaignRecorder) -> None:
 
 
 def _announce(
-    plan: Plan, block: int, rig: Rig, progress: TextIO | None, confirm: Callable[[str], None] | None
+    plan: Plan, block: int, rig: Rig, progress: Progress, confirm: Callable[[str], None] | None
 ) -> None:
-    """Show the block's operator prompt; wait for the operator only on a real rig."""
+    """Show the block's operator prompt; wait for the operator only on a real rig, with
+    the progress bar stopped while the prompt waits (the two never share a line)."""
     b = plan.blocks[block]
     head = f"block {block + 1}/{len(plan.blocks)} '{b.name}': {b.prompt}"
     if rig.needs_operator:
         try:
-            (confirm or (lambda text: input(text + " ")))(head)
+            with progress.paused():
+                (confirm or (lambda text: input(text + " ")))(head)
         except EOFError:
             raise InvalidInput(
                 "operator",
                 f"no answer to {b.name!r}: standard input closed while waiting for the operator; "
                 "run the recording in a terminal, then resume it with --resume",
             ) from None
-    elif progress:
-        progress.write(f"{head} [simulated rig: condition applied, not waiting]\n")
+    else:
+        progress.say(f"{head} [simulated rig: condition applied, not waiting]")
