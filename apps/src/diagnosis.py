@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -177,11 +177,22 @@ def sweep_protocol(rig: RigDescription, protocol: Protocol = LOCALISATION) -> Pr
     return dataclasses.replace(protocol, record_pressure=rig.has_pressure)
 
 
-def run_sweep(rig: Rig, condition: Condition, protocol: Protocol) -> list[EpisodeStream]:
-    """Pre-inflate, then perturb every chamber of the rig's actuator, base to tip."""
+def run_sweep(
+    rig: Rig,
+    condition: Condition,
+    protocol: Protocol,
+    each: Callable[[EpisodeStream], object] | None = None,
+) -> list[EpisodeStream]:
+    """Pre-inflate, then perturb every chamber of the rig's actuator, base to tip; `each`
+    sees every chamber's episode as the rig returns it (progress, a live view)."""
     rig.pre_inflate()
     n = rig.describe().n_chambers
-    return list(rig.run_many([EpisodeRequest(protocol, c, condition) for c in range(1, n + 1)]))
+    streams = []
+    for stream in rig.run_many([EpisodeRequest(protocol, c, condition) for c in range(1, n + 1)]):
+        streams.append(stream)
+        if each is not None:
+            each(stream)
+    return streams
 
 
 def resolve_source(source: str, models: ModelSet, streams: Sequence[EpisodeStream]) -> str:
@@ -265,12 +276,14 @@ def diagnose(
     seed: int = 0,
     rig_spec: str = "sim",
     protocol: Protocol = LOCALISATION,
+    each: Callable[[EpisodeStream], object] | None = None,
 ) -> tuple[Diagnosis, list[EpisodeStream]]:
-    """The whole online diagnosis on a rig; `record_to` writes the sweep as a campaign."""
+    """The whole online diagnosis on a rig; `record_to` writes the sweep as a campaign;
+    `each` sees every chamber's episode as it is swept (`run_sweep`)."""
     desc = rig.describe()
     check_compatible(models, desc, detector, protocol)
     condition = condition or Condition()
-    streams = run_sweep(rig, condition, sweep_protocol(desc, protocol))
+    streams = run_sweep(rig, condition, sweep_protocol(desc, protocol), each)
     result = diagnose_streams(
         models,
         streams,

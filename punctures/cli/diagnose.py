@@ -3,12 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from punctures.cli.options import condition_from_options, echo_json
+from punctures.cli.options import (
+    VIEW_OPTION,
+    VIEW_TO_OPTION,
+    condition_from_options,
+    echo_json,
+    live_note,
+    live_target,
+    live_view,
+)
 from punctures.errors import InvalidInput
 from punctures.pipeline.kinds import DetectorKind
+from punctures.progress import open_progress
 from punctures.validate import check_output_dir
 
 
@@ -38,9 +48,13 @@ def diagnose(
     ),
     out: Path | None = typer.Option(None, "--out", help="Record the sweep as a campaign here."),
     seed: int = typer.Option(0, "--seed", help="Simulated rig seed."),
+    view: bool = VIEW_OPTION,
+    view_to: str | None = VIEW_TO_OPTION,
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
-    """Sweep the seven chambers and report each: working or punctured, severity, keep/exclude."""
+    """Sweep the seven chambers and report each: working or punctured, severity, keep/exclude.
+
+    With --view each chamber's episode appears in rerun as the rig returns it."""
     from punctures.apps.diagnosis import diagnose as run
     from punctures.pipeline.model_store import load_models
     from punctures.recorder.protocols import load_protocol
@@ -48,26 +62,68 @@ def diagnose(
 
     condition = condition_from_options(puncture, contact)
     sweep = load_protocol(protocol)
+    target = live_target(view, view_to)
     model_set = load_models(models)
-    with open_rig(rig, seed=seed) as r:
+    with open_rig(rig, seed=seed) as r, open_progress() as shown:
         r.apply_condition(condition)
-        result, _ = run(
-            r,
-            model_set,
-            condition=condition,
-            detector=detector,
-            severity_source=severity_source,
-            record_to=out,
-            seed=seed,
-            rig_spec=rig,
-            protocol=sweep,
-        )
+        desc = r.describe()
+        bar = shown.task("swept", desc.n_chambers, "chambers")
+        with live_view(target, SWEEP_NAME) as live:
+            label = _SweepLabels(desc, condition, out, sweep)
+
+            def each(stream: Any) -> None:
+                bar.advance()
+                if live is not None:
+                    live.offer(label.written(stream))
+
+            result, _ = run(
+                r,
+                model_set,
+                condition=condition,
+                detector=detector,
+                severity_source=severity_source,
+                record_to=out,
+                seed=seed,
+                rig_spec=rig,
+                protocol=sweep,
+                each=each,
+            )
+        bar.close()
     if as_json:
-        echo_json(result.to_dict())
+        echo_json(result.to_dict() | ({"live_view": live.stats.to_dict()} if live else {}))
     else:
         typer.echo(result.table())
         if out is not None:
             typer.echo(f"sweep recorded in {out}")
+        if live is not None:
+            typer.echo(live_note(live), err=True)
+
+
+SWEEP_NAME = "diagnosis-sweep"  # the sweep plan's name: its episodes' `campaign` label
+
+
+class _SweepLabels:
+    """The labels a sweep episode gets when `--out` records it (`diagnosis.sweep_plan`,
+    `session.episode_labels`), so the live view shows the same episodes, under the same
+    entity paths, as `punctures view OUT` afterwards."""
+
+    def __init__(self, desc: Any, condition: Any, out: Path | None, protocol: Any) -> None:
+        from punctures.apps.diagnosis import sweep_plan, sweep_protocol
+        from punctures.recorder.campaign_dir import session_path
+
+        chambers = range(1, desc.n_chambers + 1)
+        plan = sweep_plan(condition, sweep_protocol(desc, protocol), list(chambers))
+        self.planned = {e.chamber: e for e in plan.episodes()}
+        self.desc = desc
+        self.session = session_path(out or Path(SWEEP_NAME), 1)
+
+    def written(self, stream: Any) -> Any:
+        from punctures.recorder.runner import WrittenEpisode
+        from punctures.recorder.session import episode_labels
+
+        labels = episode_labels(self.planned[stream.chamber], self.desc.rig_id, SWEEP_NAME)
+        labels.update(start_ns=stream.start_ns, end_ns=stream.end_ns, rig_kind=self.desc.kind)
+        return WrittenEpisode(stream, labels, self.session)
 
 
 def recover(

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from punctures.errors import InvalidInput, excerpt
 from punctures.recorder.conditions import Condition, parse_puncture
 from punctures.yamlio import parse_yaml
+
+if TYPE_CHECKING:
+    from punctures.viewer.live import LiveTarget, LiveView
 
 
 def parse_settings(items: list[str], option: str = "--set") -> dict[str, Any]:
@@ -65,3 +70,51 @@ def cluster_spec(workers: int | None, cluster: str | None, scheduler_file: Path 
     from punctures.cluster import ClusterSpec
 
     return ClusterSpec(workers=workers, address=cluster, scheduler_file=scheduler_file)
+
+
+# `record --view` and `diagnose --view`: the campaign live in a rerun viewer.
+VIEW_OPTION = typer.Option(
+    False, "--view", help="Show the episodes live in a rerun viewer while they are recorded."
+)
+VIEW_TO_OPTION = typer.Option(
+    None,
+    "--view-to",
+    metavar="FILE.rrd|URL",
+    help="Stream the live view into FILE.rrd, or to a running viewer at "
+    "rerun+http://HOST:PORT/proxy, instead of a viewer of its own.",
+)
+
+
+def live_target(view: bool, view_to: str | None) -> LiveTarget | None:
+    """The `--view`/`--view-to` target (checked before anything records), or None."""
+    if not view and not view_to:
+        return None  # rerun is not imported when nothing is viewed
+    from punctures.viewer.live import LiveTarget
+
+    return LiveTarget.from_options(view, view_to)
+
+
+@contextlib.contextmanager
+def live_view(target: LiveTarget | None, title: str) -> Iterator[LiveView | None]:
+    """The live view at `target` while the `with` runs (None: no view); closed after,
+    so the queued episodes reach the viewer before the command prints its result."""
+    if target is None:
+        yield None
+        return
+    from punctures.viewer.live import open_live
+
+    live = open_live(target, title)
+    try:
+        yield live
+    finally:
+        live.close()
+
+
+def live_note(live: LiveView) -> str:
+    s = live.stats
+    text = f"live view: {s.shown} of {s.offered} episodes shown"
+    if s.dropped:
+        text += f", {s.dropped} left out while the viewer lagged (all are on disk)"
+    if live.error is not None:
+        text += f"; the viewer stopped taking data ({live.error})"
+    return text

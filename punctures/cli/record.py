@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from punctures.cli.options import condition_from_options, echo_json
+from punctures.cli.options import (
+    VIEW_OPTION,
+    VIEW_TO_OPTION,
+    condition_from_options,
+    echo_json,
+    live_note,
+    live_target,
+    live_view,
+)
 from punctures.errors import InvalidInput
+from punctures.progress import open_progress
 from punctures.recorder.plans import BUILTIN_PLANS, load_plan
 
 
@@ -44,9 +52,14 @@ def record(
     limit: int | None = typer.Option(
         None, "--limit", min=1, help="Stop after this many episodes (resume later with --resume)."
     ),
+    view: bool = VIEW_OPTION,
+    view_to: str | None = VIEW_TO_OPTION,
     json: bool = typer.Option(False, "--json", help="Print a machine-readable summary on stdout."),
 ) -> None:
-    """Run a campaign plan, writing one MCAP file per session into --out with the plan beside it."""
+    """Run a campaign plan, writing one MCAP file per session into --out with the plan beside it.
+
+    With --view the episodes appear in rerun as they are written, laid out as `punctures
+    view` lays out the finished folder; recording never waits for the viewer."""
     from punctures.recorder.campaign_dir import read_manifest
     from punctures.recorder.runner import record_campaign
 
@@ -61,19 +74,22 @@ def record(
         p = p.with_condition(condition_from_options(puncture, contact))
     else:
         p = p.with_condition(None)
+    target = live_target(view, view_to)
     if seed is None:
         manifest = read_manifest(out) if resume and out.is_dir() else None
         seed = int(manifest["seed"]) if manifest else 0
-    result = record_campaign(
-        p,
-        out,
-        rig_spec=rig,
-        seed=seed,
-        resume=resume,
-        realtime=realtime,
-        limit=limit,
-        progress=sys.stderr,
-    )
+    with open_progress() as shown, live_view(target, p.name) as live:
+        result = record_campaign(
+            p,
+            out,
+            rig_spec=rig,
+            seed=seed,
+            resume=resume,
+            realtime=realtime,
+            limit=limit,
+            progress=shown,
+            observer=live.offer if live else None,
+        )
     complete = result.done_before + result.recorded
     summary: dict[str, Any] = {
         "folder": str(result.folder),
@@ -88,6 +104,8 @@ def record(
     if result.pace is not None:
         summary["realtime_max_late_ms"] = round(result.pace.max_late_ms, 3)
         summary["realtime_scheduling"] = result.pace.scheduling
+    if live is not None:
+        summary["live_view"] = live.stats.to_dict()
     if json:
         echo_json(summary)
     else:
@@ -96,5 +114,7 @@ def record(
             f"{complete} of {result.planned} episodes complete in {result.folder}"
             + (f"; {left} left, continue with --resume" if left else "")
         )
+        if live is not None:
+            typer.echo(live_note(live), err=True)
     if result.interrupted:
         raise typer.Exit(130)

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+from typing import Any
 
 import typer
 
+from punctures.cli.options import echo_json
 from punctures.errors import InvalidInput
+from punctures.progress import open_progress
 
 
 def view(
@@ -56,6 +60,9 @@ def view(
         help="--serve: the address both servers listen on (default: this machine only; "
         "0.0.0.0 exposes every recording viewed to the network).",
     ),
+    json: bool = typer.Option(
+        False, "--json", help="Print what was shown and where as JSON on stdout."
+    ),
 ) -> None:
     """Show episodes in rerun: IMU traces with units, valve pulses as executed, pressure and
     tip force when recorded, labels; working vs punctured overlaid per chamber; for a report,
@@ -97,22 +104,58 @@ def view(
     data = load_source(source, flt, catalog)
     for note in data.notes:
         typer.echo(f"note: {note}", err=True)
-    if out.save is not None:
+    summary: dict[str, Any] = {
+        "source": source,
+        "kind": data.kind,
+        "title": data.title,
+        "episodes": len(data.episodes),
+        "notes": data.notes,
+        "rerun_version": RERUN_VERSION,
+    }
+    with open_progress() as shown:
+        bar = shown.task("logged", len(data.episodes), "episodes")
 
         def progress(done: int, total: int) -> None:
-            typer.echo(f"logged {done}/{total} episodes", err=True)
+            bar.update(done, total)
 
-        save_view(data, out.save, overlay, progress)
+        if out.save is not None:
+            save_view(data, out.save, overlay, progress)
+            bar.close()
+            summary["saved"] = str(out.save)
+        elif out.spawn:
+            spawn_view(data, overlay, progress)
+            bar.close()
+            summary["spawned"] = True
+        else:
+            if is_exposed(bind):
+                shown.say(
+                    f"warning: --bind {bind}: the viewer and the data server are reachable from "
+                    "other machines, which can read every recording viewed; no password protects them"
+                )
+
+            def ready(addresses: dict[str, str]) -> None:
+                bar.close()
+                shown.close()  # the view is logged; the bars end before serving
+                if json:
+                    echo_json({**summary, **addresses})
+                    sys.stdout.flush()
+
+            say = (lambda line: typer.echo(line, err=True)) if json else typer.echo
+            serve_view(
+                data,
+                say,
+                out.web_port,
+                out.grpc_port,
+                overlay,
+                bind=bind,
+                progress=progress,
+                ready=ready,
+            )
+            return
+    if json:
+        echo_json(summary)
+    elif out.save is not None:
         typer.echo(f"saved {len(data.episodes)} episodes of {data.title} to {out.save}")
         typer.echo(f"open it with: rerun {out.save}   (rerun viewer {RERUN_VERSION})")
-    elif out.spawn:
-        spawn_view(data, overlay)
-        typer.echo(f"sent {len(data.episodes)} episodes of {data.title} to the rerun viewer")
     else:
-        if is_exposed(bind):
-            typer.echo(
-                f"warning: --bind {bind}: the viewer and the data server are reachable from "
-                "other machines, which can read every recording viewed; no password protects them",
-                err=True,
-            )
-        serve_view(data, typer.echo, out.web_port, out.grpc_port, overlay, bind=bind)
+        typer.echo(f"sent {len(data.episodes)} episodes of {data.title} to the rerun viewer")

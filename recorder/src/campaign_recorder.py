@@ -40,7 +40,7 @@ from punctures.recorder.campaign_dir import (
 )
 from punctures.recorder.plans import Plan, PlannedEpisode
 from punctures.recorder.rig import RigDescription
-from punctures.recorder.session import Pacer, SessionInfo, SessionWriter
+from punctures.recorder.session import Pacer, SessionInfo, SessionWriter, episode_labels
 from punctures.recorder.streams import EpisodeStream
 from punctures.yamlio import dump_yaml
 
@@ -203,6 +203,14 @@ class CampaignRecorder:
             with_pressure=any(e.protocol.record_pressure for e in episodes),
             with_force=any(e.condition.contact for e in episodes),
         )
+
+    def labels_of(self, stream: EpisodeStream, episode: PlannedEpisode) -> dict[str, Any]:
+        """The labels `write` gives the episode in the file (its boundary's fields, the
+        rig clock span and the rig kind), for a live view of what was written."""
+        w = self._session()
+        labels = episode_labels(episode, w.rig.rig_id, w.info.campaign)
+        labels.update(start_ns=stream.start_ns, end_ns=stream.end_ns, rig_kind=w.rig.kind)
+        return labels
 
     def _session(self) -> SessionWriter:
         if self.writer is None:

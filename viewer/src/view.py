@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import IO
 
 import rerun as rr
+import rerun.blueprint as rrb
 
 from punctures.errors import InvalidInput, excerpt
 from punctures.viewer.blueprint import OVERLAY_PER_CLASS, build_blueprint
@@ -76,16 +77,17 @@ def rerun_executable() -> str | None:
     return str(exe) if exe.exists() else None
 
 
-def log_view(
-    rec: rr.RecordingStream, view: ViewData, progress: Callable[[int, int], None] | None = None
-) -> None:
-    """Every episode (and the report series) into `rec`, as columns."""
+ProgressFn = Callable[[int, int], None]  # (episodes logged, episodes in the view)
+
+
+def log_view(rec: rr.RecordingStream, view: ViewData, progress: ProgressFn | None = None) -> None:
+    """Every episode (and the report series) into `rec`, as columns; `progress` after each."""
     if view.report is not None:
         log_report(rec, view.report)
     n = len(view.episodes)
     for i, ep in enumerate(view.episodes):
         log_episode(rec, ep)
-        if progress is not None and (i + 1 == n or (i + 1) % 200 == 0):
+        if progress is not None:
             progress(i + 1, n)
 
 
@@ -97,7 +99,10 @@ def recording(view: ViewData) -> rr.RecordingStream:
 
 
 def save_view(
-    view: ViewData, path: Path, per_class: int = OVERLAY_PER_CLASS, progress=None
+    view: ViewData,
+    path: Path,
+    per_class: int = OVERLAY_PER_CLASS,
+    progress: ProgressFn | None = None,
 ) -> Path:
     """Write the view to an `.rrd` file (atomically: a failed run leaves no half file)."""
     tmp = path.with_name(path.name + ".partial")
@@ -115,24 +120,32 @@ def save_view(
     return path
 
 
-def spawn_view(view: ViewData, per_class: int = OVERLAY_PER_CLASS) -> None:
+def spawn_view(
+    view: ViewData, per_class: int = OVERLAY_PER_CLASS, progress: ProgressFn | None = None
+) -> None:
     rec = recording(view)
+    spawn_viewer(rec, build_blueprint(view, per_class), "--spawn")
+    log_view(rec, view, progress)
+    rec.flush()
+
+
+def spawn_viewer(rec: rr.RecordingStream, blueprint: rrb.Blueprint | None, option: str) -> None:
+    """Start the native viewer (the venv's rerun binary when there is one) fed by `rec`."""
+    if not has_display():
+        raise InvalidInput(
+            option,
+            "no display here (DISPLAY/WAYLAND_DISPLAY unset); use --save FILE.rrd or --serve",
+        )
     exe = rerun_executable()
     try:
         if exe is None:
-            rr.spawn(recording=rec, default_blueprint=build_blueprint(view, per_class))
+            rr.spawn(recording=rec, default_blueprint=blueprint)
         else:
-            rr.spawn(
-                recording=rec,
-                default_blueprint=build_blueprint(view, per_class),
-                executable_path=exe,
-            )
+            rr.spawn(recording=rec, default_blueprint=blueprint, executable_path=exe)
     except Exception as err:  # the viewer binary missing or failing to start
         raise InvalidInput(
-            "--spawn", f"could not start the rerun viewer ({err}); use --save FILE.rrd"
+            option, f"could not start the rerun viewer ({err}); use --save FILE.rrd"
         ) from None
-    log_view(rec, view)
-    rec.flush()
 
 
 def serve_view(
@@ -143,6 +156,8 @@ def serve_view(
     per_class: int = OVERLAY_PER_CLASS,
     wait: bool = True,
     bind: str = LOOPBACK,
+    progress: ProgressFn | None = None,
+    ready: Callable[[dict[str, str]], None] | None = None,
 ) -> str:
     """gRPC server plus the web viewer on `bind` (loopback unless exposed on purpose);
     prints the address and serves until Ctrl-C (with `wait=False`, until this process
@@ -151,7 +166,8 @@ def serve_view(
     The servers are the rerun binary's (`rerun --serve-web --bind ADDRESS`): the SDK's
     own `serve_grpc` and `serve_web_viewer` listen on every interface and take no
     address. This process logs into the server as a client, which buffers the view for
-    every viewer that connects later.
+    every viewer that connects later. `ready` gets the two addresses once the view is
+    logged, before the servers start waiting.
     """
     host = check_bind(bind)
     server = _start_servers(bind, web_port, grpc_port)
@@ -159,12 +175,14 @@ def serve_view(
         uri = f"rerun+http://{_url_host(host)}:{grpc_port}/proxy"
         rec = recording(view)
         rec.connect_grpc(uri, default_blueprint=build_blueprint(view, per_class))
-        log_view(rec, view)
+        log_view(rec, view, progress)
         rec.flush()
     except BaseException:
         server.stop()
         raise
     address = f"http://{_url_host(host)}:{web_port}/?url={uri}"
+    if ready is not None:  # the view is logged: where it is, before serving
+        ready({"web_viewer": address, "grpc": uri})
     out(f"web viewer: {address}")
     out(f"native viewer: rerun {uri}   (rerun-sdk {RERUN_VERSION}); Ctrl-C stops")
     if not wait:
