@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -132,13 +133,19 @@ def emulate(
     elf: Path | None = typer.Option(
         None, "--elf", help="With --avr: this ATmega2560 image instead of `make firmware`'s."
     ),
+    json: bool = typer.Option(
+        False,
+        "--json",
+        help="Print the rig spec, port and firmware as one JSON object on the first line.",
+    ),
 ) -> None:
     """Run the firmware on a pseudo-terminal, fed by the simulator: its host build, or with
     --avr the AVR image in simavr (docs/firmware.md).
 
-    Prints `serial:/dev/pts/N` on its first line; pass it to `--rig` in another shell.
-    Serves until stopped (Ctrl-C).
+    Prints `serial:/dev/pts/N` on its first line (with --json, one line of JSON holding
+    it as `rig`); pass it to `--rig` in another shell. Serves until stopped (Ctrl-C).
     """
+    import json as json_module
     import signal
     import threading
 
@@ -151,7 +158,12 @@ def emulate(
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Emulator(seed=seed, avr=avr, image=elf) as emu:
         what = "AVR image in simavr" if avr else "firmware host build"
-        typer.echo(emu.spec)
+        if json:  # one line, flushed: a script reads it while the emulator serves
+            described = {"rig": emu.spec, "port": emu.port, "firmware": what, "seed": seed}
+            typer.echo(json_module.dumps(described))
+        else:
+            typer.echo(emu.spec)
+        sys.stdout.flush()
         typer.echo(f"{what} on {emu.port} (seed {seed}); Ctrl-C stops it", err=True)
         try:
             while not stop.wait(0.2) and emu.alive():
