@@ -43,11 +43,28 @@ def run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory) -> Path:
+def quick_run(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess[str]]:
     out = tmp_path_factory.mktemp("reproduce")
-    result = run("reproduce", "--out", str(out), "--quick", cwd=out)
+    result = run("reproduce", "--out", str(out), "--quick", "--json", cwd=out)
     assert result.returncode == 0, result.stderr[-2000:]
-    return out
+    return out, result
+
+
+@pytest.fixture(scope="module")
+def quick(quick_run) -> Path:
+    return quick_run[0]
+
+
+def test_quick_json_is_the_report_table_and_the_stage_times(quick_run):
+    out, result = quick_run
+    data = json.loads(result.stdout)  # stdout holds the one JSON object, nothing else
+    metrics = json.loads((out / "report" / "metrics.json").read_text())
+    assert data["results"] == metrics["side_by_side"] and data["simulated"] is True
+    assert data["report"] == str(out / "report" / "report.md") and data["quick"] is True
+    assert set(data["stage_seconds"]) == {"record", "datasets", "train", "evaluate"}
+    # off a terminal: plain progress lines on stderr, each stage counted, no bar escapes
+    assert "reproduce 4/4 stages" in result.stderr and "\x1b[" not in result.stderr
+    assert "trained" in result.stderr and "read " in result.stderr
 
 
 def test_quick_report_has_every_row_of_the_paper_table(quick):

@@ -141,6 +141,9 @@ def calibrate(
     fraction: float = typer.Option(
         1.0, "--fraction", help="Simulate this fraction of the campaign (smoke tests)."
     ),
+    json: bool = typer.Option(
+        False, "--json", help="Print the written profile and the fit's outcome as JSON."
+    ),
 ) -> None:
     """Fit the simulated rig's variation and estimated physics to a target's published
     statistics and write the fitted rig profile; the log (stderr) shows the objective."""
@@ -172,6 +175,22 @@ def calibrate(
     with open_engine(spec, say=workflow.stderr) as engine:
         result = calibrate(settings, mapper=engine.map, log=workflow.stderr)
     profile = write_profile(result, out, name)
+    if json:
+        echo_json(
+            {
+                "profile": str(out),
+                "name": profile.name,
+                "sha256": profile.sha256,
+                "target": target,
+                "objective_start": result.start.objective,
+                "objective_best": result.best.objective,
+                "evaluations": result.evaluations,
+                "converged": result.converged,
+                "stop_reason": result.stop_reason,
+                "seconds": round(time.perf_counter() - t0, 3),
+            }
+        )
+        return
     typer.echo(
         f"wrote {out} (profile {profile.name}, sha256 {profile.sha256[:12]}): objective "
         f"{result.start.objective:.2f} -> {result.best.objective:.2f} in "
