@@ -28,7 +28,6 @@ import re
 import shutil
 import socket
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -39,6 +38,7 @@ from punctures.errors import InvalidInput
 from punctures.pipeline.features import FeatureConventions
 from punctures.pipeline.signals import Preparation
 from punctures.pipeline.training import TrainConfig, deployable_thresholds
+from punctures.progress import ProgressLike, as_progress
 from punctures.validate import PARTIAL, check_output_dir, from_mapping, task_folder
 from punctures.yamlio import load_yaml
 
@@ -187,24 +187,27 @@ def run_study(
     out: Path,
     spec: ClusterSpec,
     *,
-    say: Callable[[str], None] | None = None,
+    say: ProgressLike = None,
     engine: Engine | None = None,
 ) -> TrainStudy:
     """Every training of `tasks` into `out` (new or empty) on the engine `spec` names (or
     the open `engine` given); Ctrl-C keeps the trainings that landed, whole."""
-    tell = say or (lambda _text: None)
+    shown = as_progress(say)
+    tell = shown.say
     check_output_dir("--out", out)
     own = engine is None
     eng = engine or open_engine(spec, tell)
     study = TrainStudy(out, len(tasks), [], workers=eng.workers, where=eng.where)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        for done in eng.map(train_task, tasks):
-            study.done.append(done)
-            tell(
-                f"training {len(study.done)}/{len(tasks)} complete: {done.name} "
-                f"({len(done.thresholds)} detectors, {done.seconds:.1f} s)"
-            )
+        with shown.task("trained", len(tasks), "models") as bar:
+            for done in eng.map(train_task, tasks):
+                study.done.append(done)
+                tell(
+                    f"training {len(study.done)}/{len(tasks)} complete: {done.name} "
+                    f"({len(done.thresholds)} detectors, {done.seconds:.1f} s)"
+                )
+                bar.advance()
     except KeyboardInterrupt:
         study.interrupted = True
     finally:

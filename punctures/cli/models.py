@@ -117,7 +117,8 @@ def _train_study(
     tasks = study_tasks(
         dataset, severity, catalog, named, parse_seeds(seeds) if seeds else (0,), out
     )
-    study = run_study(tasks, out, spec, say=lambda text: typer.echo(text, err=True))
+    with open_progress() as shown:
+        study = run_study(tasks, out, spec, say=shown)
     if json:
         echo_json(study.to_dict())
     else:

@@ -40,17 +40,15 @@ def sweep(
     """Record PLAN once per seed and rig spec: one campaign per task, on a Dask cluster.
 
     Campaign folders land whole; their bytes do not depend on the workers."""
+    from punctures.progress import open_progress
     from punctures.recorder.sweep import Sweep, parse_seeds, run_sweep
 
     spec = cluster_spec(workers, cluster, scheduler_file)
     p = load_plan(plan).with_condition(None)
-    result = run_sweep(
-        Sweep(p, parse_seeds(seeds), tuple(rig)),
-        out,
-        spec,
-        resume=resume,
-        say=lambda text: typer.echo(text, err=True),
-    )
+    with open_progress() as shown:
+        result = run_sweep(
+            Sweep(p, parse_seeds(seeds), tuple(rig)), out, spec, resume=resume, say=shown
+        )
     if json:
         echo_json(result.to_dict())
     else:

@@ -32,13 +32,13 @@ import shutil
 import socket
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from punctures.cluster import ClusterSpec, Engine, open_engine
 from punctures.errors import DamagedData, InvalidInput
+from punctures.progress import ProgressLike, as_progress
 from punctures.recorder.campaign_dir import LOCK_FILE, MANIFEST, lock_folder
 from punctures.recorder.plans import Plan
 from punctures.recorder.rigs import open_rig
@@ -236,13 +236,14 @@ def run_sweep(
     spec: ClusterSpec,
     *,
     resume: bool = False,
-    say: Callable[[str], None] | None = None,
+    say: ProgressLike = None,
     engine: Engine | None = None,
 ) -> SweepResult:
     """Record every campaign of `sweep` into `out` on the engine `spec` names (or the
     open `engine` given). Refuses bad options, a folder holding something else, and a
     cluster that cannot run the tasks before anything is written."""
-    tell = say or (lambda _text: None)
+    shown = as_progress(say)
+    tell = shown.say
     t0 = time.perf_counter()
     check_rigs(sweep.rigs)
     stamp = _prepare(sweep, out, resume)
@@ -270,12 +271,14 @@ def run_sweep(
         todo = [t for t in tasks if t not in there]
         if there:
             tell(f"{len(there)} of {len(tasks)} campaigns already complete in {out}")
-        for done in eng.map(record_task, todo):
-            result.done.append(done)
-            tell(
-                f"campaign {len(result.done)}/{len(tasks)} complete: {done.name} "
-                f"({done.episodes} episodes, {done.seconds:.1f} s)"
-            )
+        with shown.task("swept", len(tasks), "campaigns", done=len(there)) as bar:
+            for done in eng.map(record_task, todo):
+                result.done.append(done)
+                tell(
+                    f"campaign {len(result.done)}/{len(tasks)} complete: {done.name} "
+                    f"({done.episodes} episodes, {done.seconds:.1f} s)"
+                )
+                bar.advance()
     except KeyboardInterrupt:
         result.interrupted = True
     finally:
