@@ -159,3 +159,29 @@ def test_a_bad_progress_setting_is_one_line_exit_2(tmp_path, capsys, monkeypatch
     assert code == 2 and out == ""
     assert err.startswith("error: PUNCTURES_PROGRESS") and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "c").exists()
+
+
+def test_operator_prompts_go_to_stderr_and_json_stays_whole(tmp_path, capsys, monkeypatch):
+    """A rig that needs an operator: each block's prompt on stderr, Enter read from stdin,
+    and stdout still the one JSON object."""
+    monkeypatch.setattr(
+        runner,
+        "open_rig",
+        lambda spec, *, seed, first_episode, last_end_ns=None, realtime=False: OperatorRig(
+            seed=seed, first_episode=first_episode
+        ),
+    )
+    monkeypatch.setattr("sys.stdin", io.StringIO("\n\n"))  # Enter, once per block
+    plan = write_plan(tmp_path)
+    code, out, err = run_cli(["record", str(plan), "--out", str(tmp_path / "c"), "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["complete"] == 9
+    lines = err.splitlines()
+    assert [line.split(":")[0] for line in lines if "press Enter" in line] == [
+        "block 1/2 'working'",
+        "block 2/2 'punctured'",
+    ]  # each prompt a line of its own, the progress lines after them
+    assert lines[-1].startswith("recorded 9/9 episodes")
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))  # closed: one line, resumable
+    code, out, err = run_cli(["record", str(plan), "--out", str(tmp_path / "d")], capsys)
+    assert code == 2 and "standard input closed while waiting for the operator" in err

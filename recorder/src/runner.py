@@ -109,7 +109,7 @@ def record_campaign(
     """Record `plan` into `out` (created, or resumed with `resume`). See module docstring.
 
     `limit` stops after that many episodes (tests and benchmarks); `confirm` waits for the
-    operator on rigs that need one (default: `input()`); `created_utc` is the session's
+    operator on rigs that need one (default: `ask_operator`, Enter on stdin); `created_utc` is the session's
     creation time ("": now, or SOURCE_DATE_EPOCH; a sweep gives its own). In real time
     the paced loop asks for real-time scheduling (`realtime.realtime_section`) unless
     `priority` is False (the benchmark's baseline). `progress` shows episodes done,
@@ -272,6 +272,18 @@ def _close_session(campaign: CampaignRecorder) -> None:
         raise campaign.disk_error(err) from None
 
 
+def ask_operator(text: str) -> None:
+    """Show `text` on stderr and wait for Enter: stdout is the command's result (`--json`).
+    Standard input closed: EOFError."""
+    sys.stderr.write(text + " ")
+    sys.stderr.flush()
+    answered = sys.stdin.readline()
+    if not sys.stdin.isatty():  # no echoed Enter ends the prompt's line in a log
+        sys.stderr.write("\n")
+    if not answered:
+        raise EOFError
+
+
 def _announce(
     plan: Plan, block: int, rig: Rig, progress: Progress, confirm: Callable[[str], None] | None
 ) -> None:
@@ -282,7 +294,7 @@ def _announce(
     if rig.needs_operator:
         try:
             with progress.paused():
-                (confirm or (lambda text: input(text + " ")))(head)
+                (confirm or ask_operator)(head)
         except EOFError:
             raise InvalidInput(
                 "operator",
