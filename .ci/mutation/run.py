@@ -1,6 +1,6 @@
 """`make mutation`: cosmic-ray over the modules of .ci/mutation/config.toml, one at a time.
 
-    python .ci/mutation/run.py [MODULE ...] [--minutes N] [--report-only]
+    python .ci/mutation/run.py [MODULE ...] [--minutes N] [--sample N [--seed S]] [--report-only]
 
 Why a copy: cosmic-ray writes each mutant into the file it tests. Here it does so in a
 scratch copy of the tree (runs/mutation/tree, refreshed on every start, imported through
@@ -15,6 +15,11 @@ survived, equivalent
 (survivors listed in config.toml with the reason no input can tell them from the
 original) and not yet run; the score is the share of non-equivalent mutants killed.
 Exit 1 when a module that ran to the end scores below `target`.
+
+`--sample N` runs only a seeded random sample of N of each module's mutants (the same N
+for the same seed and source: the mutants are put in their source order and shuffled by
+the seed), for modules too big to run whole in the time at hand; the report then counts
+the mutants out of the sample as not run and says the sample's size.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import argparse
 import hashlib
 import json
 import os
+import random
 import shutil
 import signal
 import subprocess
@@ -157,6 +163,53 @@ def execute(toml_path: Path, session: Path, deadline: float) -> bool:
             proc.wait()
 
 
+def sample_ids(session: Path, n: int, seed: int) -> list[str]:
+    """The job ids of a seeded sample of `n` of the session's mutants (operators left out
+    not counted), in the order they run: put in source order, then shuffled by `seed`."""
+    dump = run([str(BIN / "cosmic-ray"), "dump", str(session)])
+    items = []
+    for line in dump.stdout.splitlines():
+        item, result = json.loads(line)
+        if result is not None and result["worker_outcome"] == "skipped":
+            continue
+        (m,) = item["mutations"]
+        key = (tuple(m["start_pos"]), tuple(m["end_pos"]), m["operator_name"], m["occurrence"])
+        items.append((key, item["job_id"]))
+    items.sort()
+    ids = [job_id for _, job_id in items]
+    random.Random(seed).shuffle(ids)
+    return ids[:n]
+
+
+def execute_sample(module: dict, cfg: dict, session: Path, ids: list[str], deadline: float) -> bool:
+    """Run the mutants `ids` not run yet, in order, until done or `deadline`; True when
+    done. Each result is stored as it comes (retest.py), so a stopped run resumes."""
+    dump = run([str(BIN / "cosmic-ray"), "dump", str(session)])
+    done = {json.loads(ln)[0]["job_id"] for ln in dump.stdout.splitlines() if json.loads(ln)[1]}
+    todo = [i for i in ids if i not in done]
+    if not todo:
+        return True
+    script = str(Path(__file__).with_name("retest.py"))
+    command = [str(BIN / "python"), script, str(session), tests_command(module)]
+    proc = subprocess.Popen(
+        ["nice", "-n", "19", *command, str(cfg["timeout"]), *todo],
+        cwd=TREE,
+        env=environment(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        proc.wait(timeout=max(1.0, deadline - time.monotonic()))
+        return True
+    except subprocess.TimeoutExpired:
+        return False
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait()
+
+
 @dataclass
 class Tally:
     killed: int = 0
@@ -166,6 +219,7 @@ class Tally:
     equivalent: list[str] = field(default_factory=list)
     pending: int = 0
     skipped: int = 0
+    sample: int = 0  # the size of the seeded sample run (0: every mutant)
 
     @property
     def score(self) -> float | None:
@@ -181,6 +235,35 @@ def equivalents(name: str, cfg: dict) -> dict[tuple[str, str, int], str]:
         for e in cfg.get("equivalent", [])
         if e["module"] == name and "line" in e
     }
+
+
+ANNOTATION = (
+    "in a function's annotation: a string under `from __future__ import annotations`, "
+    "never evaluated (nothing here calls get_type_hints)"
+)
+
+
+def annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """The (start, end) positions (line, column) of every function signature annotation
+    of a module that defers annotations; empty when it does not. A mutant inside one
+    cannot change behaviour, so a surviving one is equivalent."""
+    import ast
+
+    tree = ast.parse(source)
+    if "from __future__ import annotations" not in source:
+        return []
+    spans = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            a = node.args
+            args = [*a.posonlyargs, *a.args, *a.kwonlyargs, a.vararg, a.kwarg]
+            notes = [x.annotation for x in args if x is not None] + [node.returns]
+            spans += [
+                ((n.lineno, n.col_offset), (n.end_lineno or n.lineno, n.end_col_offset or 0))
+                for n in notes
+                if n is not None
+            ]
+    return spans
 
 
 def mutated_line(diff: str) -> str:
@@ -200,7 +283,9 @@ def nth(text: str, row: int) -> int:
     return lines[:row].count(lines[row - 1])
 
 
-def tally(name: str, module: dict, session: Path, cfg: dict) -> Tally:
+def tally(
+    name: str, module: dict, session: Path, cfg: dict, sample: list[str] | None = None
+) -> Tally:
     dump = run([str(BIN / "cosmic-ray"), "dump", str(session)])
     original = (ROOT / module["path"]).read_text()
     source = original.splitlines()
@@ -210,10 +295,18 @@ def tally(name: str, module: dict, session: Path, cfg: dict) -> Tally:
         for e in cfg.get("equivalent", [])
         if e["module"] == name and "mutant" in e
     }
-    out = Tally()
+    notes = annotation_spans(original)
+    out = Tally(sample=len(sample) if sample is not None else 0)
+    chosen = set(sample) if sample is not None else None
     for line in dump.stdout.splitlines():
         item, result = json.loads(line)
         (mutation,) = item["mutations"]
+        if chosen is not None and item["job_id"] not in chosen:
+            # outside the sample: not run (whatever an earlier run of it gave)
+            skipped = result is not None and result["worker_outcome"] == "skipped"
+            out.skipped += skipped
+            out.pending += not skipped
+            continue
         row = mutation["start_pos"][0]
         text = source[row - 1].strip() if row <= len(source) else ""
         where = f"{module['path']}:{row} {mutation['operator_name']} | {text}"
@@ -224,6 +317,9 @@ def tally(name: str, module: dict, session: Path, cfg: dict) -> Tally:
         elif result["test_outcome"] == "survived":
             reason = known.get((mutation["operator_name"], text, nth(original, row)))
             reason = reason or by_mutant.get(mutated_line(result.get("diff") or ""))
+            start = tuple(mutation["start_pos"])
+            if reason is None and any(a <= start < b for a, b in notes):
+                reason = ANNOTATION
             if reason is None:
                 out.survived.append(where)
             else:
@@ -358,6 +454,8 @@ def forget_survivors(name: str, module: dict, cfg: dict) -> None:
 
 def report(name: str, t: Tally) -> str:
     score = "n/a" if t.score is None else f"{100 * t.score:.1f} %"
+    if t.sample:
+        score += f" (seeded sample of {t.sample})"
     lines = [
         f"{name}: killed {t.killed}, timeout {t.timeout}, incompetent {t.incompetent}, "
         f"survived {len(t.survived)}, equivalent {len(t.equivalent)}, not run {t.pending} "
@@ -379,6 +477,10 @@ def main() -> int:
         action="store_true",
         help="run the surviving mutants again (after tests were added for them)",
     )
+    parser.add_argument(
+        "--sample", type=int, default=0, help="run a seeded random sample of N mutants per module"
+    )
+    parser.add_argument("--seed", type=int, default=13, help="the sample's seed")
     parser.add_argument(
         "--scratch", default="tree", help="name of the scratch copy (two runs at once need two)"
     )
@@ -408,8 +510,14 @@ def main() -> int:
             t, finished = run_c(name, module, cfg, deadline, running)
         else:
             toml_path, session = prepare(name, module, cfg, renew=running)
-            finished = execute(toml_path, session, deadline) if running else True
-            t = tally(name, module, session, cfg)
+            sample = sample_ids(session, args.sample, args.seed) if args.sample else None
+            if not running:
+                finished = True
+            elif sample is not None:
+                finished = execute_sample(module, cfg, session, sample, deadline)
+            else:
+                finished = execute(toml_path, session, deadline)
+            t = tally(name, module, session, cfg, sample)
         print(report(name, t), flush=True)
         if finished and t.pending == 0 and t.score is not None and t.score < cfg["target"]:
             below.append(name)
