@@ -87,7 +87,7 @@ def test_other_versions_are_refused(bad: object) -> None:
         cat.check_version(bad)  # type: ignore[arg-type]
     assert e.value.field == "--version"
     if isinstance(bad, str):
-        with pytest.raises(InvalidInput, match="is not a version X.Y.Z") as e:
+        with pytest.raises(InvalidInput, match=r"is not a version X\.Y\.Z") as e:
             cat.parse_ref(f"dataset1@{bad}")
         assert e.value.field == "NAME@VERSION"
 
@@ -186,7 +186,7 @@ def test_what_is_not_a_catalog_is_damaged(tmp_path: Path, text: str, match: str)
 
 def test_a_version_listed_twice_is_damage(tmp_path: Path) -> None:
     path = _saved(tmp_path, _entry(tmp_path), _entry(tmp_path))
-    with pytest.raises(DamagedData, match="dataset1@1.0.0 is listed twice"):
+    with pytest.raises(DamagedData, match=r"dataset1@1\.0\.0 is listed twice"):
         cat.load_catalog(path)
     # the same version of another name is another dataset
     path = _saved(tmp_path, _entry(tmp_path), _entry(tmp_path, name="dataset2"))
@@ -303,9 +303,7 @@ def test_a_split_through_a_symlink_out_is_damage(tmp_path: Path) -> None:
     (tmp_path / "elsewhere").mkdir()
     (inside / "data").symlink_to(tmp_path / "elsewhere")
     path = inside / "catalog.yaml"
-    path.write_text(
-        yaml.safe_dump({"datasets": [_entry(tmp_path).to_dict()]}, sort_keys=False)
-    )
+    path.write_text(yaml.safe_dump({"datasets": [_entry(tmp_path).to_dict()]}, sort_keys=False))
     with pytest.raises(DamagedData, match="a symbolic link"):
         cat.load_catalog(path)
 
@@ -340,7 +338,9 @@ def test_verify_names_each_changed_or_missing_split(tmp_path: Path) -> None:
     assert not bad.ok
     assert bad.problems[0].startswith("data/train.parquet changed: sha256 ")
     digest = hashlib.sha256(b"0123456788").hexdigest()
-    assert f"sha256 {digest[:16]}..., catalog says {entry.splits[0].sha256[:16]}..." in bad.problems[0]
+    assert (
+        f"sha256 {digest[:16]}..., catalog says {entry.splits[0].sha256[:16]}..." in bad.problems[0]
+    )
     assert "(10 bytes, catalog says 10)" in bad.problems[0]
     assert bad.problems[1] == "data/test.parquet is missing (split test)"
     assert len(bad.problems) == 2
@@ -378,7 +378,9 @@ def test_a_verified_split_is_found_and_a_changed_one_refused(tmp_path: Path) -> 
     assert split == "test" and got.name == "test.parquet"
     got, _, split = cat.verified_split_path("dataset1@1.0.0", path, default_split="train")
     assert split == "train"
-    with pytest.raises(InvalidInput, match="dataset1@1.0.0 has no split 'val'; it has train, test"):
+    with pytest.raises(
+        InvalidInput, match=r"dataset1@1\.0\.0 has no split 'val'; it has train, test"
+    ):
         cat.verified_split_path("dataset1@1.0.0:val", path)
     (tmp_path / "data" / "test.parquet").write_bytes(b"abcdf")
     with pytest.raises(DamagedData, match="changed since it was built"):

@@ -116,7 +116,7 @@ def test_record_lengths_reads_the_little_endian_length_field() -> None:
 def test_walk_records_lists_messages_and_other_records() -> None:
     parts = [message(1, 0, 0, b"ab"), other(0x06, b"xyz"), message(1, 1, 1, b""), other(0x0F, b"")]
     msgs, rest = ch.walk_records(b"".join(parts))
-    starts, lens = offsets_of(parts)
+    starts, _ = offsets_of(parts)
     assert msgs == [starts[0], starts[2]]
     assert rest == [(0x06, starts[1], 3), (0x0F, starts[3], 0)]
     assert ch.walk_records(b"") == ([], [])
@@ -211,4 +211,6 @@ def test_chunks_are_decompressed_by_their_named_codec_within_the_bound() -> None
     assert ch.decompress("", data, ch.MAX_CHUNK_BYTES) == data
     assert ch.MAX_CHUNK_BYTES == 2**31
     with pytest.raises(zstandard.ZstdError):  # more than it declares: never allocated
-        ch.decompress("zstd", zstandard.ZstdCompressor(write_content_size=False).compress(data), 100)
+        ch.decompress(
+            "zstd", zstandard.ZstdCompressor(write_content_size=False).compress(data), 100
+        )

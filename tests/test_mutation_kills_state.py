@@ -40,7 +40,9 @@ def test_json_is_written_whole_and_read_back(tmp_path: Path) -> None:
         (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
     ],
 )
-def test_a_bad_json_file_is_one_clear_error(tmp_path: Path, content: bytes | None, match: str) -> None:
+def test_a_bad_json_file_is_one_clear_error(
+    tmp_path: Path, content: bytes | None, match: str
+) -> None:
     path = tmp_path / "card.json"
     if content is not None:
         path.write_bytes(content)
@@ -148,7 +150,10 @@ def test_a_skops_file_depends_on_the_model_alone(tmp_path: Path) -> None:
         assert {int(n.removesuffix(".npy")) for n in npys} <= set(range(1, len(names) + 10))
         assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
         assert all(i.compress_type == zipfile.ZIP_STORED for i in z.infolist())
-        ids = [int(x) for x in __import__("re").findall(r'"__id__": (\d+)', z.read("schema.json").decode())]
+        ids = [
+            int(x)
+            for x in __import__("re").findall(r'"__id__": (\d+)', z.read("schema.json").decode())
+        ]
         assert ids and min(ids) == 1
     back = sf.load_skops(a, [])
     np.testing.assert_array_equal(back.mean_, first.mean_)
