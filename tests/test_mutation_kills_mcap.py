@@ -214,3 +214,153 @@ def test_chunks_are_decompressed_by_their_named_codec_within_the_bound() -> None
         ch.decompress(
             "zstd", zstandard.ZstdCompressor(write_content_size=False).compress(data), 100
         )
+
+
+# -- records, against the mcap library's own encoder --------------------------------------
+
+
+def _theirs(record: object) -> bytes:
+    from mcap.data_stream import RecordBuilder
+
+    b = RecordBuilder()
+    record.write(b)  # type: ignore[attr-defined]
+    return b.end()
+
+
+def _pairs() -> list[tuple[object, object]]:
+    """(our record, the mcap library's record of the same fields) with distinct values in
+    every field, wide enough to need every byte of its width."""
+    import dataclasses
+
+    from mcap import records as theirs
+
+    big = 0x0102030405060708
+    crc = 0xA1B2C3D4
+    body = bytes(range(200))
+    ours = [
+        rec.Header("ros2é", "lib 1"),
+        rec.Footer(big, big + 1, crc),
+        rec.Schema(0x0A0B, "pkg.Msg", "protobuf", body),
+        rec.Channel(0x0C0D, 0x0A0B, "/imu", "protobuf", {"k": "v", "kk": "vé"}),
+        rec.Message(0x0C0D, 0x01020304, big, big + 9, body),
+        rec.Chunk(big, big + 2, 0x1122334455, crc, "zstd", body),
+        rec.MessageIndex(0x0C0D, struct.pack("<4Q", big, 7, big + 1, 2**40)),
+        rec.ChunkIndex(big, big + 1, 2**33, 2**34, {0x0102: big, 3: 4}, 99, "lz4", 2**35, 2**36),
+        rec.Attachment(big, big + 3, "a.bin", "application/x", body, 0).with_crc(),
+        rec.AttachmentIndex(2**40, 2**41, big, big + 3, 2**42, "a.bin", "application/x"),
+        rec.Statistics(big, 0x0102, 0x01020304, 5, 6, 7, big, big + 1, {0x0C0D: big, 1: 2}),
+        rec.Metadata("meta", {"a": "1", "bé": "2"}),
+        rec.MetadataIndex(big, 2**40, "meta"),
+        rec.SummaryOffset(0x0B, big, 2**40),
+        rec.DataEnd(crc),
+    ]
+    out = []
+    for r in ours:
+        fields = dataclasses.asdict(r)  # type: ignore[call-overload]
+        cls = getattr(theirs, type(r).__name__)
+        if isinstance(r, rec.Chunk):
+            fields["data"] = fields.pop("records")
+        if isinstance(r, rec.MessageIndex):
+            fields["records"] = list(zip(*[iter(struct.unpack("<4Q", r.records))] * 2, strict=True))
+        if isinstance(r, rec.Attachment):
+            del fields["crc"]  # the library computes it
+        out.append((r, cls(**fields)))
+    return out
+
+
+def test_every_record_encodes_as_the_mcap_library_does_and_parses_back() -> None:
+    from mcap.opcode import Opcode
+
+    for ours, theirs in _pairs():
+        wire = _theirs(theirs)
+        assert ours.encode() == wire, type(ours).__name__  # type: ignore[attr-defined]
+        op, length = struct.unpack_from("<BQ", wire)
+        assert op == int(ours.OP) and length == len(wire) - 9  # type: ignore[attr-defined]
+        assert type(ours).parse(wire[9:]) == ours  # type: ignore[attr-defined]
+        assert type(ours).parse(memoryview(wire)[9:]) == ours  # type: ignore[attr-defined]
+        assert rec.record(ours.OP, wire[9:]) == wire  # type: ignore[attr-defined]
+    assert {o.name: int(o) for o in rec.Op} == {o.name: int(o) for o in Opcode}
+
+
+def test_a_body_longer_than_its_fields_is_accepted_a_shorter_one_refused() -> None:
+    for ours, _ in _pairs():
+        body = ours.encode()[9:]  # type: ignore[attr-defined]
+        cls = type(ours)
+        if cls is not rec.Message:  # a Message's payload is the rest of its body
+            assert cls.parse(body + b"\x00\x01future") == ours
+        for cut in sorted({1, 2, 5, len(body) // 2, len(body) - 1} - {0}):
+            if cls is rec.Message and cut <= len(body) - (HEAD - 9):
+                continue  # shorter data, still a message
+            if cut > len(body):
+                continue
+            with pytest.raises(rec.RecordError):
+                cls.parse(body[: len(body) - cut])
+
+
+def test_field_errors_name_what_is_wrong() -> None:
+    header = rec.Header("p", "l").encode()[9:]
+    with pytest.raises(rec.RecordError, match="a field runs past the end of its record"):
+        rec.Header.parse(header[:-1])
+    bad_utf8 = struct.pack("<I", 2) + b"\xff\xfe" + struct.pack("<I", 0)
+    with pytest.raises(rec.RecordError, match=r"a string is not UTF-8 \(invalid start byte\)"):
+        rec.Header.parse(bad_utf8)
+    with pytest.raises(rec.RecordError, match="a field runs past the end of its record"):
+        rec.Footer.parse(b"\x00" * 19)
+    assert rec.Footer.parse(b"\x00" * 20) == rec.Footer(0, 0, 0)
+    meta = rec.Metadata("m", {"a": "b"}).encode()[9:]
+    # the map's byte length says one byte more than its entries hold
+    n = struct.unpack_from("<I", meta, 5)[0]
+    over = meta[:5] + struct.pack("<I", n + 1) + meta[9:] + b"\x00"
+    with pytest.raises(rec.RecordError, match="a field runs past the end of its record"):
+        rec.Metadata.parse(over)
+    longer = meta[:5] + struct.pack("<I", n + 50) + meta[9:]
+    with pytest.raises(rec.RecordError, match="a map runs past the end of its record"):
+        rec.Metadata.parse(longer)
+    # entries running past the map's length inside a longer body
+    short = meta[:5] + struct.pack("<I", n - 1) + meta[9:]
+    with pytest.raises(rec.RecordError, match="a map's entries overrun its length"):
+        rec.Metadata.parse(short)
+    exact = meta[:5] + struct.pack("<I", n) + meta[9:]
+    assert rec.Metadata.parse(exact) == rec.Metadata("m", {"a": "b"})
+    stats = rec.Statistics(1, 2, 3, 4, 5, 6, 7, 8, {1: 2}).encode()[9:]
+    m = struct.unpack_from("<I", stats, 42)[0]
+    assert m == 10
+    with pytest.raises(rec.RecordError, match="overrun"):
+        rec.Statistics.parse(stats[:42] + struct.pack("<I", 9) + stats[46:])
+    with pytest.raises(rec.RecordError):
+        rec.Schema.parse(
+            struct.pack("<H", 1)
+            + struct.pack("<I", 1)
+            + b"n"
+            + struct.pack("<I", 0)
+            + struct.pack("<I", 5)
+            + b"abcd"
+        )
+
+
+def test_message_index_offsets_and_the_numpy_layouts() -> None:
+    big = 2**63 + 5
+    index = rec.MessageIndex(1, struct.pack("<6Q", 10, 0, 11, 31, 12, big) + b"\x01\x02")
+    got = index.offsets()
+    assert got.dtype == np.uint64 and got.tolist() == [0, 31, big]
+    assert rec.MessageIndex(1, b"").offsets().tolist() == []
+    assert rec.MESSAGE_INDEX_ENTRY.itemsize == 16
+    assert rec.MESSAGE_INDEX_ENTRY.names == ("log_time", "offset")
+    wire = message(0x0102, 0x01020304, 2**40 + 3, b"xyz", publish=2**41)
+    row = np.frombuffer(wire, rec.message_dtype(3))[0]
+    assert rec.message_dtype(3).itemsize == len(wire)
+    assert int(row["op"]) == MESSAGE and int(row["length"]) == len(wire) - 9
+    assert int(row["channel_id"]) == 0x0102 and int(row["sequence"]) == 0x01020304
+    assert int(row["log_time"]) == 2**40 + 3 and int(row["publish_time"]) == 2**41
+    assert row["data"].tobytes() == b"xyz"
+
+
+def test_an_attachment_crc_is_of_its_fields_and_zero_means_unchecked() -> None:
+    import zlib
+
+    a = rec.Attachment(1, 2, "n", "t", b"data", 0)
+    assert a.crc_ok  # 0: not checked
+    signed = a.with_crc()
+    assert signed.crc == zlib.crc32(signed.encode()[9:-4]) and signed.crc_ok
+    assert not rec.Attachment(1, 2, "n", "t", b"datA", signed.crc).crc_ok
+    assert not rec.Attachment(1, 2, "n", "t", b"data", signed.crc ^ 1).crc_ok
