@@ -482,3 +482,13 @@ def test_task_folder_lands_once_and_drops_later_copies(tmp_path: Path) -> None:
         (part / "x").write_text("")
         raise KeyError("midway")
     assert not (tmp_path / "t3").exists() and not any((tmp_path / ".partial").iterdir())
+
+
+def test_a_process_of_another_user_counts_as_alive(monkeypatch: pytest.MonkeyPatch) -> None:
+    # as root every process can be signalled; another user's answers EPERM
+    def kill(pid: int, sig: int) -> None:
+        assert sig == 0
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "kill", kill)
+    assert pid_alive(1) is True

@@ -364,3 +364,150 @@ def test_an_attachment_crc_is_of_its_fields_and_zero_means_unchecked() -> None:
     assert signed.crc == zlib.crc32(signed.encode()[9:-4]) and signed.crc_ok
     assert not rec.Attachment(1, 2, "n", "t", b"datA", signed.crc).crc_ok
     assert not rec.Attachment(1, 2, "n", "t", b"data", signed.crc ^ 1).crc_ok
+
+
+# -- payloads -----------------------------------------------------------------------------
+
+
+def _imu_rows(n: int) -> np.ndarray:
+    from punctures.recorder import messages as msg
+
+    rows = msg.IMU.empty(n)
+    rows["seq"] = np.arange(n) + 100
+    rows["accel_x"] = -np.arange(n) - 1
+    rows["gyro_z"] = 7
+    rows["accel_scale"] = 0.5
+    return rows
+
+
+def _channel(payloads: list[bytes] | np.ndarray) -> ch.ChannelMessages:
+    n = len(payloads)
+    return ch.ChannelMessages(np.arange(n, dtype=np.int64), np.arange(n, dtype=np.uint32), payloads)
+
+
+def _proto_imu(**fields: object) -> bytes:
+    from punctures.recorder import messages as msg
+
+    return msg._message_class(msg.IMU.full_name)(**fields).SerializeToString()
+
+
+def test_fixed_payloads_decode_by_one_view() -> None:
+    from punctures.recorder import messages as msg
+    from punctures.recorder import payloads as pl
+
+    rows = _imu_rows(4)
+    # the fixed layout is a protobuf encoding: the runtime parses it
+    parsed = msg.decode_fixed_slow(msg.IMU, rows[1].tobytes())
+    assert parsed["seq"] == 101 and parsed["accel_x"] == -2 and parsed["accel_scale"] == 0.5
+    matrix = np.frombuffer(rows.tobytes(), np.uint8).reshape(4, -1)
+    got = pl.decode_fixed(_channel(matrix), msg.IMU)
+    assert got.n_bad == 0 and got.bad.tolist() == [False] * 4
+    assert got.values["seq"].tolist() == [100, 101, 102, 103]
+    assert got.values["accel_x"].tolist() == [-1, -2, -3, -4]
+    assert pl.decode_channel(_channel(matrix), msg.IMU)["gyro_z"].tolist() == [7] * 4
+    empty = pl.decode_fixed(None, msg.IMU)
+    assert len(empty.values) == 0 and empty.values.dtype == msg.IMU.dtype and empty.n_bad == 0
+    assert len(pl.decode_fixed(_channel([]), msg.IMU).bad) == 0
+
+
+def test_damaged_and_short_payloads_take_the_slow_path() -> None:
+    from punctures.recorder import messages as msg
+    from punctures.recorder import payloads as pl
+
+    rows = _imu_rows(5)
+    matrix = np.frombuffer(rows.tobytes(), np.uint8).reshape(5, -1).copy()
+    matrix[1, 0] = 0xFF  # a tag byte wrong: protobuf cannot parse it either
+    rng = np.random.default_rng(1)
+    matrix[3] = rng.integers(0, 256, matrix.shape[1], dtype=np.uint8)
+    matrix[3, 0] = 0x07  # an invalid wire type at once
+    got = pl.decode_fixed(_channel(matrix), msg.IMU)
+    assert got.bad.tolist() == [False, True, False, True, False] and got.n_bad == 2
+    assert got.values["seq"].tolist() == [100, 0, 102, 0, 104]
+    assert got.values["_t1"].tolist() == [(1 << 3) | 5] * 5  # bad rows are empty messages
+    with pytest.raises(pl.UndecodablePayloads, match=r"^2 of 5 messages cannot be decoded as punctures\.v1\.ImuSample$") as e:  # fmt: skip
+        pl.decode_channel(_channel(matrix), msg.IMU)
+    assert e.value.bad == 2
+    # a third-party writer omitting zero fields: other sizes, decoded one by one
+    short = [_proto_imu(seq=5, accel_x=-9), _proto_imu(seq=6), b"\xff\xff", b""]
+    got = pl.decode_fixed(_channel(short), msg.IMU)
+    assert got.bad.tolist() == [False, False, True, False]
+    assert got.values["seq"].tolist() == [5, 6, 0, 0] and got.values["accel_x"].tolist()[0] == -9
+    # a matrix of another width than the layout: the slow path too
+    wide = np.zeros((2, msg.IMU.size + 1), np.uint8)
+    assert pl.decode_fixed(_channel(wide), msg.IMU).n_bad == 2
+
+
+def test_each_sample_topic_has_its_layout() -> None:
+    from punctures.recorder import mcap_format as fmt
+    from punctures.recorder import messages as msg
+    from punctures.recorder import payloads as pl
+
+    assert pl.layout_of(fmt.TOPIC_IMU, {}) is msg.IMU
+    assert pl.layout_of(fmt.TOPIC_VALVES, {}) is msg.VALVE
+    assert pl.layout_of(fmt.TOPIC_FORCE, {}) is msg.FORCE
+    assert pl.layout_of(fmt.TOPIC_EPISODES, {}) is None
+    counts = [
+        ({}, 7), ({"chambers": "5"}, 5), ({"chambers": "x"}, 7), ({"chambers": "0"}, 1),
+        ({"chambers": "-3"}, 1), ({"chambers": "64"}, 64), ({"chambers": "65"}, 64),
+        ({"chambers": "1"}, 1),
+    ]  # fmt: skip
+    for meta, n in counts:
+        layout = pl.layout_of(fmt.TOPIC_PRESSURE, meta)
+        assert layout == msg.pressure_layout(n), meta
+
+
+def test_schema_decoders_come_from_the_files_own_schema() -> None:
+    from punctures.recorder import messages as msg
+    from punctures.recorder import payloads as pl
+
+    data = msg.schema_data()
+    good = rec.Schema(1, f"{msg.PACKAGE}.EpisodeBoundary", "protobuf", data)
+    cls = pl.schema_decoder(good)
+    assert cls is not None and cls.DESCRIPTOR.full_name == f"{msg.PACKAGE}.EpisodeBoundary"
+    assert pl.schema_decoder(None) is None
+    assert pl.schema_decoder(rec.Schema(1, good.name, "jsonschema", data)) is None
+    assert pl.schema_decoder(rec.Schema(1, good.name, "protobuf", b"\xff garbage")) is None
+    assert pl.schema_decoder(rec.Schema(1, "no.Such", "protobuf", data)) is None
+
+
+def test_undecodable_marks_bad_messages_per_channel() -> None:
+    from pathlib import Path
+
+    from punctures.recorder import mcap_format as fmt
+    from punctures.recorder import messages as msg
+    from punctures.recorder import payloads as pl
+    from punctures.recorder.mcap_scan import McapScan
+
+    data = msg.schema_data()
+    schemas = {
+        1: rec.Schema(1, msg.IMU.full_name, "protobuf", data),
+        2: rec.Schema(2, f"{msg.PACKAGE}.EpisodeBoundary", "protobuf", data),
+        3: rec.Schema(3, "x.Y", "protobuf", b"\x01broken"),
+    }
+    channels = {
+        10: rec.Channel(10, 1, fmt.TOPIC_IMU, "protobuf", {}),
+        11: rec.Channel(11, 2, fmt.TOPIC_EPISODES, "protobuf", {}),
+        12: rec.Channel(12, 3, "/other", "protobuf", {}),
+        13: rec.Channel(13, 2, "/json", "json", {}),
+        14: rec.Channel(14, 2, fmt.TOPIC_IMU, "protobuf", {}),  # /imu of another schema
+    }
+    rows = np.frombuffer(_imu_rows(3).tobytes(), np.uint8).reshape(3, -1).copy()
+    rows[2, 0] = 0xFF
+    boundary = msg.encode_boundary()
+    messages = {
+        10: _channel(rows),
+        11: _channel([boundary, b"\xff\xff\xff", boundary]),
+        12: _channel([b"", b"x"]),
+        13: _channel([b"{not json"]),
+        14: _channel([boundary]),
+        15: _channel([b"\xff"]),  # no channel record: not checked
+        16: _channel([]),
+    }
+    channels[16] = rec.Channel(16, 2, "/empty", "protobuf", {})
+    scan = McapScan(Path("x.mcap"), 0, schemas=schemas, channels=channels, messages=messages)
+    out = pl.undecodable(scan)
+    assert sorted(out) == [10, 11, 12, 14]
+    assert out[10].tolist() == [False, False, True]
+    assert out[11].tolist() == [False, True, False]
+    assert out[12].tolist() == [True, True]  # its schema cannot be read: all marked
+    assert out[14].tolist() == [False]
