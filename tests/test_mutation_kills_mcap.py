@@ -511,3 +511,16 @@ def test_undecodable_marks_bad_messages_per_channel() -> None:
     assert out[11].tolist() == [False, True, False]
     assert out[12].tolist() == [True, True]  # its schema cannot be read: all marked
     assert out[14].tolist() == [False]
+
+
+def test_records_are_immutable_values() -> None:
+    import dataclasses
+
+    for ours, _ in _pairs():
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            ours.OP_FIELD = 1  # type: ignore[attr-defined]
+        first = dataclasses.fields(ours)[0].name  # type: ignore[arg-type]
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(ours, first, getattr(ours, first))
+        if not any(isinstance(getattr(ours, f.name), dict) for f in dataclasses.fields(ours)):  # type: ignore[arg-type]
+            assert hash(ours) == hash(dataclasses.replace(ours))  # type: ignore[type-var]
