@@ -524,3 +524,130 @@ def test_records_are_immutable_values() -> None:
             setattr(ours, first, getattr(ours, first))
         if not any(isinstance(getattr(ours, f.name), dict) for f in dataclasses.fields(ours)):  # type: ignore[arg-type]
             assert hash(ours) == hash(dataclasses.replace(ours))  # type: ignore[type-var]
+
+
+# -- the scanner, on files of the stock mcap writer ---------------------------------------
+
+
+def _stock_file(path, compression: str = "zstd", chunking: bool = True, n: int = 60) -> bytes:
+    from mcap.writer import CompressionType, Writer
+
+    kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "": CompressionType.NONE}
+    with open(path, "wb") as fh:
+        w = Writer(fh, chunk_size=600, compression=kinds[compression], use_chunking=chunking)
+        w.start(profile="prof", library="stock")
+        sid = w.register_schema("pkg.S", "protobuf", b"\x0a\x00")
+        a = w.register_channel("/a", "protobuf", sid, {"chambers": "5"})
+        b = w.register_channel("/b", "json", 0)
+        for i in range(n):
+            w.add_message(
+                a, log_time=1000 + 10 * i, data=bytes([i]) * 8, publish_time=i, sequence=i
+            )
+            if i % 3 == 0:
+                w.add_message(
+                    b,
+                    log_time=1005 + 10 * i,
+                    data=b"{}" * (i % 4 + 1),
+                    publish_time=0,
+                    sequence=7 + i,
+                )
+        w.add_metadata("rig", {"id": "r1"})
+        w.add_attachment(
+            create_time=1, log_time=2, name="notes.txt", media_type="text/plain", data=b"hello"
+        )
+        w.finish()
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize(("compression", "chunking"), [("zstd", True), ("lz4", True), ("", True), ("", False)])  # fmt: skip
+def test_a_stock_file_scans_whole(tmp_path, compression: str, chunking: bool) -> None:
+    import hashlib
+
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", compression, chunking)
+    scan = scan_mcap(tmp_path / "f.mcap")
+    assert scan.complete and scan.problems == [] and scan.damage() == [] and scan.is_mcap
+    assert scan.size == len(data) == scan.readable_bytes
+    assert scan.sha256 == hashlib.sha256(data).hexdigest()
+    assert scan.header == rec.Header("prof", "stock") and scan.library == "stock"
+    assert [s.name for s in scan.schemas.values()] == ["pkg.S"]
+    a, b = scan.topic_ids("/a")[0], scan.topic_ids("/b")[0]
+    assert scan.channel_of("/a").metadata == {"chambers": "5"} and scan.channel_of("/x") is None
+    assert (
+        scan.schema_name(a) == "pkg.S" and scan.schema_name(b) == "" and scan.schema_name(99) == ""
+    )
+    assert scan.metadata == {"rig": {"id": "r1"}}
+    assert (
+        list(scan.attachments) == ["notes.txt"] and scan.attachments["notes.txt"].data == b"hello"
+    )
+    assert scan.message_counts == {a: 60, b: 20}
+    assert scan.start_ns == 1000 and scan.end_ns == 1000 + 10 * 59
+    assert scan.statistics is not None and scan.statistics.message_count == 80
+    ma, mb = scan.topic("/a"), scan.topic("/b")
+    assert ma.log_time.tolist() == [1000 + 10 * i for i in range(60)]
+    assert ma.sequence.tolist() == list(range(60))
+    assert [ma.payload(i) for i in (0, 59)] == [b"\x00" * 8, bytes([59]) * 8]
+    assert mb.sequence.tolist() == [7 + i for i in range(0, 60, 3)]
+    assert [mb.payload(i) for i in range(4)] == [b"{}" * (i % 4 + 1) for i in (0, 3, 6, 9)]
+    assert scan.topic("/none") is None
+    if chunking:
+        assert scan.chunks > 3 and scan.compression == {compression: scan.chunks}
+        assert scan.chunk_bytes > 0 and scan.chunk_uncompressed_bytes >= 80 * 31
+        if not compression:
+            assert scan.chunk_bytes == scan.chunk_uncompressed_bytes
+    else:
+        assert scan.chunks == 0
+
+
+def test_a_cut_file_keeps_every_whole_chunk(tmp_path) -> None:
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap")
+    whole = scan_mcap(tmp_path / "f.mcap")
+    kinds = set()
+    for cut in [*range(9, len(data) - 1, 97), len(data) - 37]:  # the last: before the footer
+        (tmp_path / "c.mcap").write_bytes(data[:cut])
+        scan = scan_mcap(tmp_path / "c.mcap")
+        assert not scan.complete and scan.damage() == [] and scan.readable_bytes <= cut
+        assert len(scan.problems) == 1
+        kinds.add(scan.problems[0].kind)
+        n = sum(scan.message_counts.values())
+        assert n <= 80 and (n == 0 or scan.start_ns == 1000)
+        for cid, m in scan.messages.items():  # a prefix of the whole file's messages
+            assert m.sequence.tolist() == whole.messages[cid].sequence[: len(m)].tolist()
+    assert kinds == {ProblemKind.CUT, ProblemKind.TRUNCATED}
+
+
+def test_damage_is_named_by_kind(tmp_path) -> None:
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", "")
+    f = tmp_path / "d.mcap"
+
+    def kinds(blob: bytes) -> list:
+        f.write_bytes(blob)
+        return [p.kind for p in scan_mcap(f).problems]
+
+    assert kinds(b"PK\x03\x04" + data[4:]) == [ProblemKind.NOT_MCAP]
+    assert not scan_mcap(f).is_mcap
+    f.write_bytes(data[:5] + b"1" + data[6:])
+    scan = scan_mcap(f)
+    assert [p.kind for p in scan.problems] == [ProblemKind.UNSUPPORTED_VERSION]
+    assert "MCAP version 1 is not read" in scan.problems[0].text and not scan.is_mcap
+    f.write_bytes(data[:5] + b"\x01" + data[6:])
+    assert "MCAP version byte 0x01" in scan_mcap(f).problems[0].text
+    assert kinds(data[:-8] + b"XXXXXXXX") == [ProblemKind.BAD_FOOTER]
+    # the attachment's data changed: its CRC fails
+    at = data.index(b"hello")
+    assert kinds(data[:at] + b"jello" + data[at + 5 :]) == [ProblemKind.CORRUPT_ATTACHMENT]
+    # a byte inside an uncompressed chunk's messages: the chunk's CRC fails
+    chunk = data.index(bytes([5]) * 8)
+    blob = data[:chunk] + b"\x06" + data[chunk + 1 :]
+    assert kinds(blob) == [ProblemKind.CORRUPT_CHUNK]
+    assert [p.kind for p in scan_mcap(f).damage()] == [ProblemKind.CORRUPT_CHUNK]
+    # a Header whose string runs past its record
+    h = 8 + 9
+    assert kinds(data[:h] + b"\xff\xff\x00\x00" + data[h + 4 :])[0] == ProblemKind.MALFORMED_RECORD
