@@ -438,3 +438,41 @@ def test_the_code_version_names_the_package() -> None:
     assert text.startswith(f"softbot-punctures {__version__}")
     rest = text.removeprefix(f"softbot-punctures {__version__}")
     assert rest == "" or (rest.startswith(" (git ") and rest.endswith(")") and len(rest) > 8)
+
+
+def test_find_matches_name_and_version_exactly(tmp_path: Path) -> None:
+    entries = [_entry(tmp_path, "1.2.0", "dataset2"), _entry(tmp_path, "1.2.0"), _entry(tmp_path)]
+    c = cat.Catalog(tmp_path / "catalog.yaml", entries)
+    assert c.find("dataset1", "1.0.0") is entries[2]
+    assert c.find("dataset1", "1.2.0") is entries[1]
+    assert c.find("dataset2", "1.0.0") is None and c.find("dataset1", "1.1.0") is None
+
+
+def test_a_folder_named_otherwise_is_not_the_campaign_folder(tmp_path: Path) -> None:
+    c = cat.load_catalog(_saved(tmp_path, _entry(tmp_path)))
+    for name in ("aaa", "camp0", "zzz"):  # before, after and beside "camp"
+        other = tmp_path / name
+        other.mkdir()
+        (other / "session-0001.mcap").write_bytes(b"recording")
+        assert cat.verify_entry(c, c.entries[0], other).problems == [
+            f"source camp/session-0001.mcap is missing under {other}"
+        ]
+
+
+def test_the_code_version_adds_the_commit_of_a_checkout(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import subprocess
+
+    repo = tmp_path / "checkout"
+    repo.mkdir()
+    monkeypatch.setattr(cat, "_checkout_root", lambda: repo)
+    assert cat.code_version() == f"softbot-punctures {__version__}"  # not a checkout
+    env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t", "GIT_COMMITTER_EMAIL": "t@t"}  # fmt: skip
+    for args in (["init", "-q"], ["commit", "-q", "--allow-empty", "-m", "x"]):
+        subprocess.run(["git", "-C", str(repo), *args], check=True, env=env)
+    head = subprocess.run(
+        ["git", "-C", str(repo), "rev-parse", "--short=12", "HEAD"],
+        capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    assert cat.code_version() == f"softbot-punctures {__version__} (git {head})"

@@ -651,3 +651,29 @@ def test_damage_is_named_by_kind(tmp_path) -> None:
     # a Header whose string runs past its record
     h = 8 + 9
     assert kinds(data[:h] + b"\xff\xff\x00\x00" + data[h + 4 :])[0] == ProblemKind.MALFORMED_RECORD
+
+
+def test_a_message_index_listing_a_message_twice_is_not_trusted(tmp_path) -> None:
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", "")
+    whole = scan_mcap(tmp_path / "f.mcap")
+    # the first Message Index record: one (log time, offset) pair more, a repeat
+    pos = 8
+    while data[pos] != rec.Op.MESSAGE_INDEX:
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    length = struct.unpack_from("<Q", data, pos + 1)[0]
+    body = data[pos + 9 : pos + 9 + length]
+    cid, n = struct.unpack_from("<HI", body)
+    pairs = body[6 : 6 + n] + body[6 : 6 + 16]  # the first entry again
+    new = struct.pack("<HI", cid, n + 16) + pairs
+    damaged = (
+        data[:pos]
+        + struct.pack("<BQ", rec.Op.MESSAGE_INDEX, len(new))
+        + new
+        + data[pos + 9 + length :]
+    )
+    (tmp_path / "d.mcap").write_bytes(damaged)
+    scan = scan_mcap(tmp_path / "d.mcap")
+    for c, m in whole.messages.items():
+        assert scan.messages[c].sequence.tolist() == m.sequence.tolist()
