@@ -321,6 +321,8 @@ def test_check_range_bounds_and_messages() -> None:
     assert isinstance(check_range("f", 1, 0, 2), float)
     assert check_range("f", "0.5", 0, 1) == 0.5
     assert check_range("f", 0.1, 0, 1, low_inclusive=False) == 0.1
+    with pytest.raises(InvalidInput, match=r"-0\.5 is outside the allowed range \(0, 1\]"):
+        check_range("f", -0.5, 0, 1, low_inclusive=False)
     cases = [
         (
             dict(value=0, low=0, high=1, low_inclusive=False),
@@ -349,6 +351,7 @@ def test_check_int_bounds_and_messages() -> None:
         (2, "2 is outside the allowed range [3, 5]"),
         (6, "6 is outside the allowed range [3, 5]"),
         (4.5, "expected a whole number in [3, 5], got 4.5"),
+        (-2.5, "expected a whole number in [3, 5], got -2.5"),
         (True, "expected a whole number in [3, 5], got True"),
         ("4", "expected a whole number in [3, 5], got '4'"),
     ]:
@@ -482,6 +485,9 @@ def test_task_folder_lands_once_and_drops_later_copies(tmp_path: Path) -> None:
         (part / "x").write_text("")
         raise KeyError("midway")
     assert not (tmp_path / "t3").exists() and not any((tmp_path / ".partial").iterdir())
+    # a task that fails before it made its folder: its own error, not the cleanup's
+    with pytest.raises(KeyError, match="before"), task_folder(tmp_path, "t4", "done.json"):
+        raise KeyError("before")
 
 
 def test_a_process_of_another_user_counts_as_alive(monkeypatch: pytest.MonkeyPatch) -> None:
