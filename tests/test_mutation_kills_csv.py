@@ -145,3 +145,22 @@ def test_checked_integers_rounds_and_refuses_what_does_not_fit() -> None:
         InvalidInput, match=r"x at sample 1: 128 does not fit the int8 range \[-128, 127\]"
     ):
         checked_integers(np.array([128.0]), np.int8, "x", "w")
+
+
+def test_times_count_from_the_first_sample_at_any_rate(tmp_path: Path) -> None:
+    rows = [_row(5 + i) for i in range(3)]
+    mapping, csv = _files(tmp_path, rows)
+    (ep,) = episodes_of(mapping, csv, "chamber2/t.csv")
+    assert ep.t_ns.tolist() == [0, 1_000_000, 2_000_000]
+    m = tmp_path / "lab.yaml"
+    m.write_text(m.read_text().replace("time: {column: time_ms, unit: ms}", "rate_hz: 300"))
+    (ep,) = episodes_of(load_mapping(m), csv, "chamber2/t.csv")
+    assert ep.t_ns.tolist() == [0, round(1e9 / 300), round(2e9 / 300)]
+
+
+def test_the_last_chamber_is_a_chamber(tmp_path: Path) -> None:
+    _, csv = _files(tmp_path, [_row(i) for i in range(3)])
+    m = tmp_path / "lab.yaml"
+    m.write_text(m.read_text().replace("{path: 'chamber(\\d+)'}", "{value: 7}"))
+    (ep,) = episodes_of(load_mapping(m), csv, "chamber2/t.csv")
+    assert ep.labels["chamber"] == 7

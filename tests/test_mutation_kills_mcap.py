@@ -417,16 +417,17 @@ def test_damaged_and_short_payloads_take_the_slow_path() -> None:
     rows = _imu_rows(5)
     matrix = np.frombuffer(rows.tobytes(), np.uint8).reshape(5, -1).copy()
     matrix[1, 0] = 0xFF  # a tag byte wrong: protobuf cannot parse it either
+    matrix[4, 5] = 0x00  # a tag byte below its value (field 2's): the slow path too
     rng = np.random.default_rng(1)
     matrix[3] = rng.integers(0, 256, matrix.shape[1], dtype=np.uint8)
     matrix[3, 0] = 0x07  # an invalid wire type at once
     got = pl.decode_fixed(_channel(matrix), msg.IMU)
-    assert got.bad.tolist() == [False, True, False, True, False] and got.n_bad == 2
-    assert got.values["seq"].tolist() == [100, 0, 102, 0, 104]
+    assert got.bad.tolist() == [False, True, False, True, True] and got.n_bad == 3
+    assert got.values["seq"].tolist() == [100, 0, 102, 0, 0]
     assert got.values["_t1"].tolist() == [(1 << 3) | 5] * 5  # bad rows are empty messages
-    with pytest.raises(pl.UndecodablePayloads, match=r"^2 of 5 messages cannot be decoded as punctures\.v1\.ImuSample$") as e:  # fmt: skip
+    with pytest.raises(pl.UndecodablePayloads, match=r"^3 of 5 messages cannot be decoded as punctures\.v1\.ImuSample$") as e:  # fmt: skip
         pl.decode_channel(_channel(matrix), msg.IMU)
-    assert e.value.bad == 2
+    assert e.value.bad == 3
     # a third-party writer omitting zero fields: other sizes, decoded one by one
     short = [_proto_imu(seq=5, accel_x=-9), _proto_imu(seq=6), b"\xff\xff", b""]
     got = pl.decode_fixed(_channel(short), msg.IMU)
@@ -445,7 +446,8 @@ def test_each_sample_topic_has_its_layout() -> None:
     assert pl.layout_of(fmt.TOPIC_IMU, {}) is msg.IMU
     assert pl.layout_of(fmt.TOPIC_VALVES, {}) is msg.VALVE
     assert pl.layout_of(fmt.TOPIC_FORCE, {}) is msg.FORCE
-    assert pl.layout_of(fmt.TOPIC_EPISODES, {}) is None
+    for other in (fmt.TOPIC_EPISODES, "/zzz", "/valvesx", "/tip_forcex", "/a", "/imux"):
+        assert pl.layout_of(other, {}) is None, other
     counts = [
         ({}, 7), ({"chambers": "5"}, 5), ({"chambers": "x"}, 7), ({"chambers": "0"}, 1),
         ({"chambers": "-3"}, 1), ({"chambers": "64"}, 64), ({"chambers": "65"}, 64),
