@@ -11,7 +11,18 @@ import sys
 import typer
 from typer._click import exceptions as click_errors  # typer 0.29 vendors click
 
-from punctures.cli import datasets, diagnose, models, record, recordings, reproduce, rig, sim, sweep
+from punctures.cli import (
+    benchmark,
+    datasets,
+    diagnose,
+    models,
+    record,
+    recordings,
+    reproduce,
+    rig,
+    sim,
+    sweep,
+)
 from punctures.cli import view as view_cmd
 from punctures.errors import PuncturesError
 
@@ -30,6 +41,7 @@ app.command(name="train")(models.train)
 app.command(name="evaluate")(models.evaluate)
 app.command(name="record")(record.record)
 app.command(name="sweep")(sweep.sweep)
+app.command(name="benchmark")(benchmark.benchmark)
 app.add_typer(recordings.app, name="recordings")
 app.add_typer(sim.app, name="sim")
 app.command(name="view")(view_cmd.view)
