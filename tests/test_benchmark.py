@@ -272,13 +272,15 @@ def test_a_folder_that_holds_something_else_is_refused(tmp_path):
     assert os.listdir(tmp_path / "out") == ["notes.txt"]
 
 
-def test_a_timing_section_without_the_study_is_refused_before_work(tmp_path):
+def test_a_timing_section_is_checked_before_any_work(tmp_path):
+    """The section goes to the sweep-timing study's own settings (a pulse of 1 ms is out
+    of its range); a version without the study refuses the section, naming it."""
     import importlib.util
 
-    if importlib.util.find_spec("punctures.apps.benchmark.timing") is not None:
-        pytest.skip("the sweep-timing study is present; its own tests cover the section")
+    present = importlib.util.find_spec("punctures.apps.benchmark.timing") is not None
     suite = tmp_path / "t.yaml"
-    suite.write_text(TINY + "timing: {pulses_ms: [10]}\n")
+    suite.write_text(TINY + "timing: {pulse_ms: [1]}\n")
     code, _, err = cli_output(["benchmark", str(suite), "--out", str(tmp_path / "o")])
-    assert code == 2 and "timing:" in err
+    assert code == 2
+    assert ("timing.pulse_ms" if present else "timing: the sweep-timing study") in err
     assert not (tmp_path / "o").exists()

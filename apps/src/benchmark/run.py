@@ -28,7 +28,6 @@ training and conditions, as one actuator would meet them) and the training's see
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -47,23 +46,13 @@ from punctures.errors import DamagedData, InvalidInput
 from punctures.recorder.campaign_dir import LOCK_FILE, MANIFEST, lock_folder
 from punctures.recorder.sweep import CampaignTask, check_rigs, record_task
 from punctures.timestamps import created_utc
-from punctures.validate import PARTIAL
+from punctures.validate import PARTIAL, folder_in_place
 from punctures.yamlio import dump_yaml, load_yaml
 
 STATE_FILE = "benchmark.yaml"
 STATE_FORMAT = "punctures-benchmark-run/1"
 VERSION = "1.0.0"
 QUICK_FRACTION = 0.1
-# what a benchmark folder holds besides its datasets' folders (named by the catalog)
-_OWN = {
-    STATE_FILE,
-    "campaigns",
-    "models",
-    "leaderboard",
-    "catalog.yaml",
-    "catalog.yaml.lock",
-    LOCK_FILE,
-}
 
 
 @dataclass(frozen=True)
@@ -161,21 +150,6 @@ def _prepare(out: Path) -> str:
     return created_utc()
 
 
-def check_timing(suite: Suite) -> None:
-    """A `timing:` section needs the sweep-timing study; refused before anything is
-    written when this checkout has none."""
-    if suite.timing is None:
-        return
-    import importlib.util
-
-    if importlib.util.find_spec("punctures.apps.benchmark.timing") is None:
-        raise InvalidInput(
-            "timing",
-            "the sweep-timing study (punctures.apps.benchmark.timing) is not in this version "
-            "of the toolkit; remove the suite's `timing:` section",
-        )
-
-
 def run_benchmark(
     suite: Suite,
     out: Path,
@@ -187,7 +161,6 @@ def run_benchmark(
     """Run `suite` into `out` (module docstring) on the engine `spec` names (or the open
     `engine`); bad input is refused before anything is written."""
     tell = say or (lambda _text: None)
-    check_timing(suite)
     rigs = tuple(
         dict.fromkeys([suite.training.campaign.rig, *(c.campaign.rig for c in suite.conditions)])
     )
@@ -379,10 +352,20 @@ def _land_leaderboard(
 
 
 def _timing(suite: Suite, out: Path, eng: Engine, tell: Callable[[str], None]) -> Any:
-    """Hand the suite's `timing:` section to the sweep-timing study."""
+    """Hand the suite's `timing:` section to the sweep-timing study, into OUT/timing/
+    (written whole); one already there with the same settings (its timing.json) is kept."""
     import importlib
 
-    module = importlib.import_module("punctures.apps.benchmark.timing")
-    with contextlib.suppress(AttributeError):
-        return module.run_timing(suite.timing, out / "timing", engine=eng, say=tell)
-    raise InvalidInput("timing", "the sweep-timing study offers no run_timing(settings, out, ...)")
+    from punctures.apps.benchmark.suite import TIMING_MODULE, timing_settings
+
+    final = out / "timing"
+    settings = timing_settings(suite.timing)
+    done = final / "timing.json"
+    wanted = json.loads(json.dumps(settings.to_dict()))
+    if done.is_file() and json.loads(done.read_text(encoding="utf-8")).get("settings") == wanted:
+        tell(f"sweep-timing study: {final} already complete with these settings")
+        return None
+    shutil.rmtree(final, ignore_errors=True)
+    study = importlib.import_module(TIMING_MODULE)
+    with folder_in_place(final, "timing") as tmp:
+        return study.run_timing_study(settings, tmp, engine=eng, say=tell)

@@ -47,7 +47,7 @@ from punctures.pipeline.training import TrainConfig
 from punctures.recorder.plans import BUILTIN_PLANS, Plan, load_plan, parse_plan
 from punctures.recorder.rigs import is_simulated, rig_profile
 from punctures.recorder.sweep import parse_seeds
-from punctures.validate import check_range
+from punctures.validate import check_range, from_mapping
 from punctures.yamlio import load_yaml, parse_yaml
 
 BUILTIN_SUITES = ("robustness",)
@@ -408,8 +408,8 @@ def parse_suite(data: Any, source: str = "suite", base: Path | None = None) -> S
     for dup in sorted({n for n in names if names.count(n) > 1}):
         problems.append(f"conditions: the name {dup!r} is used by more than one condition")
     timing = data.get("timing")
-    if timing is not None and not isinstance(timing, Mapping):
-        problems.append("timing: expected a mapping (the sweep-timing study's settings)")
+    if timing is not None:
+        _guard(problems, timing_settings, timing)
     if problems:
         raise SuiteError(source, problems)
     assert training is not None and config is not None and seeds is not None
@@ -424,6 +424,32 @@ def parse_suite(data: Any, source: str = "suite", base: Path | None = None) -> S
         dict(timing) if timing is not None else None,
         source,
     )
+
+
+TIMING_MODULE = "punctures.apps.benchmark.timing"
+
+
+def timing_settings(data: Any) -> Any:
+    """The sweep-timing study's settings (`timing.TimingSettings`) from a suite's
+    `timing:` mapping; refused, naming the section, when this version has no study."""
+    import importlib
+    import importlib.util
+
+    if not isinstance(data, Mapping):
+        raise InvalidInput("timing", "expected a mapping of the sweep-timing study's settings")
+    if importlib.util.find_spec(TIMING_MODULE) is None:
+        raise InvalidInput(
+            "timing",
+            f"the sweep-timing study ({TIMING_MODULE}) is not in this version of the "
+            "toolkit; remove the suite's `timing:` section",
+        )
+    module = importlib.import_module(TIMING_MODULE)
+    fields = {k: tuple(map(_tuple, v)) if k == "groups" else _tuple(v) for k, v in data.items()}
+    return from_mapping(module.TimingSettings, fields, "timing")
+
+
+def _tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
 
 
 def builtin_suite_text(name: str) -> str:
