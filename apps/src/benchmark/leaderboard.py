@@ -380,7 +380,7 @@ def figures(board: dict[str, Any], out: Path) -> list[str]:
                 ha="center",
                 va="center",
                 fontsize=5,
-                color="w",
+                color="k" if v >= 0.8 else "w",
             )
         ax.set_xticks(range(len(conditions)), conditions, rotation=60, ha="right", fontsize=5)
         ax.set_yticks(
