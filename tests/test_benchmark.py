@@ -284,3 +284,14 @@ def test_a_timing_section_is_checked_before_any_work(tmp_path):
     assert code == 2
     assert ("timing.pulse_ms" if present else "timing: the sweep-timing study") in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_models_folder_is_named_by_the_configuration_not_the_seed():
+    from dataclasses import replace
+
+    from punctures.apps.benchmark.run import config_digest
+    from punctures.pipeline.training import TrainConfig
+
+    base = TrainConfig()
+    assert config_digest(base) == config_digest(replace(base, seed=7))
+    assert config_digest(base) != config_digest(replace(base, folds=2))

@@ -41,8 +41,10 @@ from typing import Any
 from punctures.apps.benchmark.leaderboard import COLUMNS as _COLUMNS
 from punctures.apps.benchmark.leaderboard import write_leaderboard
 from punctures.apps.benchmark.suite import Campaign, Suite
+from punctures.apps.train_runs import TrainTask
 from punctures.cluster import ClusterSpec, Engine, open_engine
 from punctures.errors import DamagedData, InvalidInput
+from punctures.pipeline.training import TrainConfig
 from punctures.recorder.campaign_dir import LOCK_FILE, MANIFEST, lock_folder
 from punctures.recorder.sweep import CampaignTask, check_rigs, record_task
 from punctures.timestamps import created_utc
@@ -131,6 +133,31 @@ def _digest(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:10]
 
 
+def config_digest(config: TrainConfig) -> str:
+    """A training configuration's part of its models folder's name: the fields that
+    differ from `TrainConfig()`'s, so a field the pipeline adds later with its default
+    keeps the name (`_trained` compares the whole configuration before reusing one)."""
+    default = json.loads(json.dumps(TrainConfig().to_dict()))
+    mine = json.loads(json.dumps(replace(config, seed=0).to_dict()))
+    return _digest({k: v for k, v in mine.items() if default.get(k) != v})
+
+
+def _trained(task: TrainTask, tell: Callable[[str], None]) -> bool:
+    """Whether `task`'s models folder is there, trained on the same dataset with the same
+    configuration; a folder of other models (a default changed since) is removed."""
+    from punctures.pipeline.model_store import load_models
+
+    folder = task.out / task.name
+    if not (folder / "manifest.json").is_file():
+        return False
+    models = load_models(folder)
+    if models.config == task.config and models.dataset.get("ref") == task.detection_ref:
+        return True
+    tell(f"models {folder} were trained otherwise; training them again")
+    shutil.rmtree(folder)
+    return False
+
+
 def _prepare(out: Path) -> str:
     """OUT is new, empty, or an earlier benchmark's folder; returns its creation time."""
     if out.exists() and not out.is_dir():
@@ -213,7 +240,7 @@ def _run(
     result: BenchmarkResult,
 ) -> None:
     from punctures.apps.reproduce import scaled_recipe
-    from punctures.apps.train_runs import TrainTask, train_task
+    from punctures.apps.train_runs import train_task
     from punctures.datasets.build import build_dataset
     from punctures.datasets.catalog import code_version
 
@@ -267,7 +294,7 @@ def _run(
     result.seconds["datasets"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    config_id = _digest(replace(suite.train_config, seed=0).to_dict() | {"v": 1})
+    config_id = config_digest(suite.train_config)
     train_tasks = [
         TrainTask(
             train_refs[s],
@@ -281,7 +308,7 @@ def _run(
     ]
     (out / "models").mkdir(exist_ok=True)
     shutil.rmtree(out / "models" / PARTIAL, ignore_errors=True)
-    missing = [t for t in train_tasks if not (t.out / t.name / "manifest.json").is_file()]
+    missing = [t for t in train_tasks if not _trained(t, tell)]
     result.models_reused = len(train_tasks) - len(missing)
     for trained in eng.map(train_task, missing):
         result.trained += 1
