@@ -205,6 +205,7 @@ def test_the_builtin_suite_scores_every_detector_kind():
         ({"rig": "serial:/dev/ttyACM0"}, "rig: 'serial:/dev/ttyACM0' is not a simulated rig"),
         ({"train_config": {"seed": 3}}, "train_config.seed"),
         ({"train_config": {"foldz": 3}}, "train_config.foldz: unknown field"),
+        ({"train_config": {"deployable": False}}, "train_config.deployable:"),
         ({"training": {"recipe": "dataset2"}}, "training.recipe: dataset2 makes no `train` split"),
         ({"timing": 3}, "timing: expected a mapping"),
         (

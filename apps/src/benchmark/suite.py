@@ -290,7 +290,7 @@ def _train_config(value: Any, detectors: Any, where: str) -> TrainConfig:
                 fix = "the suite's `detectors`" if key == "detectors" else "the suite's `seeds`"
                 raise InvalidInput(f"{where}.{key}", f"give it with {fix}, not here")
         fields["detectors"] = list(detectors)
-    return train_config_from(fields, where)
+    return train_config_from(fields, where)  # refuses `deployable: false` itself
 
 
 def _detectors(value: Any, where: str) -> tuple[str, ...]:
