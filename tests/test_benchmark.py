@@ -217,7 +217,7 @@ def test_the_builtin_suite_scores_every_detector_kind():
                 "conditions": [
                     {
                         "name": "a",
-                        "plan": {"name": "x", "blocks": [{"chambers": [9], "repetitions": 1}]},
+                        "plan": {"name": "x", "blocks": [{"chambers": [0], "repetitions": 1}]},
                     }
                 ]
             },
