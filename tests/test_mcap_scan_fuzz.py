@@ -144,8 +144,11 @@ def test_any_bytes_give_a_scan(
     for op, body in records:
         parts.append(struct.pack("<BQ", op, len(body)) + body)
     path = tmp_path / "any.mcap"
-    path.write_bytes(b"".join(parts) + tail)
+    data = b"".join(parts) + tail
+    path.write_bytes(data)
     _scan_everything(path)
     scan = scan_mcap(path)
-    if magic != MAGIC:
+    # what the file starts with, not the magic drawn: b"" before a tail that is the
+    # magic makes a file that does start with it
+    if not data.startswith(MAGIC):
         assert not scan.is_mcap and scan.problems

@@ -75,13 +75,21 @@ def _rewrite(path: Path, data: dict) -> None:
 # -- versions and references --------------------------------------------------------------
 
 
+@pytest.mark.parametrize("name", ["dataset1\n", "Dataset1", "-x"])
+def test_a_dataset_name_with_a_trailing_newline_or_capitals_is_refused(name: str) -> None:
+    from punctures.datasets.recipes import check_name
+
+    with pytest.raises(InvalidInput):
+        check_name("name", name)
+
+
 @pytest.mark.parametrize("good", ["0.0.0", "1.0.0", "10.20.30"])
 def test_semantic_versions_are_accepted(good: str) -> None:
     assert cat.check_version(good) == good
     assert cat.parse_ref(f"dataset1@{good}") == ("dataset1", good)
 
 
-@pytest.mark.parametrize("bad", ["1.0", "01.0.0", "1.0.0-rc1", "v1.0.0", "", 1])
+@pytest.mark.parametrize("bad", ["1.0", "01.0.0", "1.0.0-rc1", "v1.0.0", "", "1.0.0\n", 1])
 def test_other_versions_are_refused(bad: object) -> None:
     with pytest.raises(InvalidInput, match="semantic version") as e:
         cat.check_version(bad)  # type: ignore[arg-type]

@@ -115,7 +115,7 @@ class DatasetEntry:
 
 
 def check_version(version: str) -> str:
-    if not isinstance(version, str) or not VERSION_RE.match(version):
+    if not isinstance(version, str) or not VERSION_RE.fullmatch(version):
         raise InvalidInput("--version", f"{version!r} is not a semantic version X.Y.Z, e.g. 1.0.0")
     return version
 
@@ -128,7 +128,7 @@ def parse_ref(ref: str) -> tuple[str, str]:
     if not sep:
         raise InvalidInput("NAME@VERSION", f"{ref!r} has no @VERSION, e.g. dataset1@1.0.0")
     check_name("NAME@VERSION", name)
-    if not VERSION_RE.match(version):
+    if not VERSION_RE.fullmatch(version):
         raise InvalidInput("NAME@VERSION", f"{version!r} is not a version X.Y.Z in {ref!r}")
     return name, version
 
@@ -177,7 +177,7 @@ def _entry(data: Any, where: str, root: Path) -> DatasetEntry:
         )
     except TypeError as err:
         raise DamagedData(f"{where}: {err}; the catalog is damaged") from None
-    if not VERSION_RE.match(entry.version):
+    if not VERSION_RE.fullmatch(entry.version):
         raise DamagedData(f"{where}.version: {entry.version!r} is not X.Y.Z")
     return entry
 

@@ -177,7 +177,7 @@ class SplitPolicy:
             raise InvalidInput("ratios", "expected a mapping of split name to fraction")
         clean: dict[str, float] = {}
         for name, value in self.ratios.items():
-            if not isinstance(name, str) or not SPLIT_RE.match(name):
+            if not isinstance(name, str) or not SPLIT_RE.fullmatch(name):
                 raise InvalidInput("ratios", f"{name!r} is not a split name (a-z, 0-9, _)")
             clean[name] = check_range(f"ratios.{name}", value, 0.0, 1.0, low_inclusive=False)
         if not math.isclose(sum(clean.values()), 1.0, abs_tol=1e-9):
@@ -244,7 +244,7 @@ class Recipe:
 
 
 def check_name(field_name: str, name: Any) -> str:
-    if not isinstance(name, str) or not NAME_RE.match(name):
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise InvalidInput(
             field_name,
             f"{name!r} is not a dataset name: lower-case letters, digits, '.', '_' or '-', "
