@@ -143,8 +143,11 @@ def layout_problems(layout: dict[str, Any], recording: Path) -> list[str]:
 
 def _layout(recording: Path, tmp_path: Path) -> dict[str, Any]:
     out = tmp_path / "layout.json"
-    code, _, err = cli_output(["recordings", "layout", str(recording), "--out", str(out)])
+    args = ["recordings", "layout", str(recording), "--out", str(out), "--json"]
+    code, stdout, err = cli_output(args)
     assert code == 0, err
+    written = json.loads(stdout)
+    assert written["layout"] == str(out) and written["bytes"] == out.stat().st_size
     return json.loads(out.read_text("utf-8"))
 
 

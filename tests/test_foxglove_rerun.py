@@ -10,6 +10,7 @@ itself converts to protobuf struct columns only (the reason for the copy).
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 from pathlib import Path
@@ -57,8 +58,12 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_the_ros2_copy_converts_to_plottable_series(session: Path, tmp_path: Path) -> None:
     out = tmp_path / "ros2.mcap"
-    code, _, err = cli_output(["recordings", "ros2", str(session), "--out", str(out)])
+    code, stdout, err = cli_output(
+        ["recordings", "ros2", str(session), "--out", str(out), "--json"]
+    )
     assert code == 0, err
+    copied = json.loads(stdout)
+    assert copied["copy"] == str(out) and copied["messages"]["/imu"] > 0
     rrd = tmp_path / "ros2.rrd"
     _convert(out, rrd)
     data = read_rrd(rrd)

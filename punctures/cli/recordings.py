@@ -62,6 +62,9 @@ def layout(
         None, help="A recording or campaign folder to fit the layout to (its chamber count)."
     ),
     out: Path | None = typer.Option(None, "--out", help="Write the layout here (default: stdout)."),
+    as_json: bool = typer.Option(
+        False, "--json", help="With --out: print what was written as JSON on stdout."
+    ),
 ) -> None:
     """Write the Foxglove layout for recordings: IMU in SI units, pressure, tip force,
     valves and episodes (import it in Foxglove or Lichtblick; docs/viewer.md)."""
@@ -70,20 +73,27 @@ def layout(
     from punctures.recorder.kinds import N_CHAMBERS
     from punctures.viewer.foxglove import chambers_of, layout_json
 
-    text = layout_json(chambers_of(path) if path is not None else N_CHAMBERS)
+    chambers = chambers_of(path) if path is not None else N_CHAMBERS
+    text = layout_json(chambers)
     if out is None:
-        typer.echo(text, nl=False)
+        typer.echo(text, nl=False)  # the layout is JSON already, with or without --json
         return
     if not out.parent.is_dir():
         raise InvalidInput("--out", f"{out.parent} is not a folder; create it or give another path")
     write_atomic(out, text.encode())
-    typer.echo(f"wrote {out}", err=True)
+    if as_json:
+        echo_json({"layout": str(out), "chambers": chambers, "bytes": len(text.encode())})
+    else:
+        typer.echo(f"wrote {out}", err=True)
 
 
 @app.command()
 def ros2(
     path: Path = typer.Argument(..., help="A session .mcap file."),
     out: Path = typer.Option(..., "--out", help="The ROS 2 copy to write (a new .mcap file)."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print the copy's path and messages per topic as JSON on stdout."
+    ),
 ) -> None:
     """Write a copy of a session in ROS 2 messages and SI units (sensor_msgs Imu,
     FluidPressure, JointState), which `rerun mcap convert` and Foxglove plot as they are."""
@@ -93,4 +103,7 @@ def ros2(
     if not path.is_file():
         raise InvalidInput(str(path), "no such session file; give a session-NNNN.mcap")
     counts = export(path, out)
-    typer.echo(f"wrote {out}: " + ", ".join(f"{t} {n}" for t, n in counts.items()), err=True)
+    if as_json:
+        echo_json({"copy": str(out), "messages": dict(counts)})
+    else:
+        typer.echo(f"wrote {out}: " + ", ".join(f"{t} {n}" for t, n in counts.items()), err=True)
