@@ -164,3 +164,46 @@ def test_the_last_chamber_is_a_chamber(tmp_path: Path) -> None:
     m.write_text(m.read_text().replace("{path: 'chamber(\\d+)'}", "{value: 7}"))
     (ep,) = episodes_of(load_mapping(m), csv, "chamber2/t.csv")
     assert ep.labels["chamber"] == 7
+
+
+def test_an_imported_episode_gets_the_protocols_valve_times_and_its_whole_length(
+    tmp_path: Path,
+) -> None:
+    """Without recorded valve columns the events are the protocol's commands from the
+    episode's clock (an opening at each start, a closing at start + duration), and an
+    episode shorter than the protocol still lasts the protocol's duration."""
+    from punctures.datasets.csv_episodes import condition_of, to_stream
+
+    mapping, csv = _files(tmp_path, [_row(i) for i in range(3)])
+    (ep,) = episodes_of(mapping, csv, "chamber2/t.csv")
+    chamber, condition = condition_of(ep.labels, "t.csv")
+    clock = 5_000_000_000
+    stream = to_stream(mapping, ep, chamber, condition, clock)
+    expected = sorted(
+        (clock + round(at * 1e6), int(cmd.valve), is_open)
+        for cmd in mapping.protocol.commands
+        for at, is_open in ((cmd.start_ms, True), (cmd.start_ms + cmd.duration_ms, False))
+    )
+    got = sorted(
+        zip(
+            stream.valves.t_ns.tolist(),
+            stream.valves.valve.tolist(),
+            stream.valves.is_open.tolist(),
+            strict=True,
+        )
+    )
+    assert got == expected and set(stream.valves.chamber.tolist()) == {chamber}
+    assert stream.end_ns == clock + round(mapping.protocol.duration_ms * 1e6)
+
+
+@pytest.mark.parametrize(("chamber", "ok"), [(7, True), (1, True), (8, False), (0, False)])
+def test_the_labelled_chamber_is_checked_against_one_to_seven(chamber: int, ok: bool) -> None:
+    from punctures.datasets.csv_episodes import condition_of
+
+    labels = {"chamber": chamber, "state": "punctured", "diameter_mm": 1.06}
+    if ok:
+        got, condition = condition_of(labels, "t.csv")
+        assert got == chamber and condition.failed_chambers == (chamber,)
+    else:
+        with pytest.raises(InvalidInput, match="is not a number 1-7"):
+            condition_of(labels, "t.csv")
