@@ -142,10 +142,11 @@ def baseline(name: str, module: dict) -> None:
         sys.exit(f"error: {name}: the tests fail without a mutant:\n{done.stdout[-3000:]}")
 
 
-def execute(toml_path: Path, session: Path, deadline: float) -> bool:
-    """Run the pending mutants until done or `deadline` (monotonic); True when done."""
+def _run_until(command: list[str], deadline: float) -> bool:
+    """Run `command` at the lowest priority until it ends or `deadline` (monotonic); True
+    when it ended. On the deadline its whole process group is stopped."""
     proc = subprocess.Popen(
-        ["nice", "-n", "19", str(BIN / "cosmic-ray"), "exec", str(toml_path), str(session)],
+        ["nice", "-n", "19", *command],
         cwd=TREE,
         env=environment(),
         stdout=subprocess.DEVNULL,
@@ -161,6 +162,11 @@ def execute(toml_path: Path, session: Path, deadline: float) -> bool:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGTERM)
             proc.wait()
+
+
+def execute(toml_path: Path, session: Path, deadline: float) -> bool:
+    """Run the pending mutants until done or `deadline` (monotonic); True when done."""
+    return _run_until([str(BIN / "cosmic-ray"), "exec", str(toml_path), str(session)], deadline)
 
 
 def sample_ids(session: Path, n: int, seed: int) -> list[str]:
@@ -191,23 +197,7 @@ def execute_sample(module: dict, cfg: dict, session: Path, ids: list[str], deadl
         return True
     script = str(Path(__file__).with_name("retest.py"))
     command = [str(BIN / "python"), script, str(session), tests_command(module)]
-    proc = subprocess.Popen(
-        ["nice", "-n", "19", *command, str(cfg["timeout"]), *todo],
-        cwd=TREE,
-        env=environment(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        proc.wait(timeout=max(1.0, deadline - time.monotonic()))
-        return True
-    except subprocess.TimeoutExpired:
-        return False
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait()
+    return _run_until([*command, str(cfg["timeout"]), *todo], deadline)
 
 
 @dataclass
