@@ -10,9 +10,9 @@ import pytest
 from recorder_helpers import run_cli
 
 from punctures.apps import paper
-from punctures.apps.calibration.chain import ChainResult
+from punctures.apps.calibration.chain import ChainResult, OcsvmSetting
 from punctures.apps.calibration.fit import CalibrationFailed, first_points
-from punctures.apps.calibration.objective import objective, profiled_nu, terms
+from punctures.apps.calibration.objective import objective, profiled_setting, terms
 from punctures.apps.calibration.space import (
     LOG_FLOOR,
     PHYSICAL,
@@ -146,19 +146,24 @@ def test_the_objective_is_zero_at_the_papers_numbers_and_grows_away_from_them():
     assert all(s.statistic in Statistic for s in target.statistics)
 
 
-def test_the_one_class_svms_unpublished_nu_is_profiled_out():
-    """The one-class SVM's statistics count at the grid's `nu` closest to the paper's;
+def test_the_one_class_svms_unpublished_settings_are_profiled_out():
+    """The one-class SVM's statistics count at the grid's setting closest to the paper's;
     the other detectors' terms are untouched, and without alternatives nothing changes."""
     target = get_target(PAPER_DATASET1)
     paper_numbers = target.paper_numbers()
     ocsvm = {k: v for k, v in paper_numbers.items() if k.startswith("ocsvm ")}
     trained = dict(paper_numbers, **{"ocsvm precision": 0.9, "ocsvm accuracy": 0.95})
     alone = ChainResult(trained, 417, 212)
-    assert profiled_nu(target, alone) is None and objective(target, alone) > 100
+    assert profiled_setting(target, alone) is None and objective(target, alone) > 100
     off = {k: v - 0.08 for k, v in ocsvm.items()}
-    by_nu = {0.01: off, 0.02: dict(ocsvm), 0.05: {k: trained[k] for k in ocsvm}}
-    profiled = ChainResult(trained, 417, 212, ocsvm_by_nu=by_nu)
-    assert profiled_nu(target, profiled) == 0.02
+    by_setting = {
+        OcsvmSetting(0.01, 1.0): off,
+        OcsvmSetting(0.02, 0.5): dict(ocsvm),
+        OcsvmSetting(0.02, 1.0): {k: trained[k] for k in ocsvm},
+        OcsvmSetting(0.05, 0.2): off,
+    }
+    profiled = ChainResult(trained, 417, 212, ocsvm_by_setting=by_setting)
+    assert profiled_setting(target, profiled) == OcsvmSetting(0.02, 0.5)
     assert objective(target, profiled) == pytest.approx(0.0)
     assert [t.z for t in terms(target, profiled) if not t.name.startswith("ocsvm")] == [
         t.z for t in terms(target, alone) if not t.name.startswith("ocsvm")
@@ -190,7 +195,7 @@ def test_a_tiny_calibration_is_reproducible_and_writes_a_profile_with_provenance
     assert prov.targets == get_target(PAPER_DATASET1).paper_numbers()
     assert "COBYLA" in prov.log and "evaluations: " in prov.log
     assert "objective (sum of squared z-scores): " in prov.log
-    assert "one-class SVM nu (profiled out" in prov.log and " at nu " in stderr
+    assert "one-class SVM setting (profiled out" in prov.log and " x scale" in stderr
     sha = load_profile("uncalibrated").sha256
     assert f"started from: rig profile 'uncalibrated' (uncalibrated, sha256 {sha})" in prov.log
     group, field = FIRST.split(".")

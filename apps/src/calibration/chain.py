@@ -56,14 +56,33 @@ CHAIN_CONFIG = TrainConfig(
     detectors=PAPER_DETECTORS, selections=(SelectionMethod.TTEST,), deployable=False
 )
 
-# The paper does not publish its one-class SVM's `nu`, the bound on the share of training
-# episodes left outside the boundary, and that setting rather than the rig sets the
-# detector's false alarms: at the pipeline's 0.05 about one working test episode in
-# twenty is flagged, so the paper's precision of 1.0 is beyond any rig. The objective
-# therefore profiles it out (`objective.terms`): a candidate's one-class SVM statistics
-# are those of the value of this grid that comes closest to the paper's. It never
-# changes a rig parameter or what `reproduce` trains.
+# The paper does not publish its one-class SVM's settings: `nu`, the bound on the share of
+# training episodes left outside the boundary, and the RBF kernel's width. Those settings
+# rather than the rig set the detector's false alarms: at the pipeline's `nu` 0.05 and
+# scikit-learn's "scale" width about one working test episode in twenty is flagged, so
+# the paper's precision of 1.0 is beyond any rig. The objective therefore profiles both
+# out (`objective.terms`): a candidate's one-class SVM statistics are those of the
+# setting of this grid that comes closest to the paper's. The width is a multiple of the
+# "scale" width the trained detector resolved (1 / (features x variance)); a multiple
+# below 1 is a wider kernel, a smoother boundary. It never changes a rig parameter or
+# what `reproduce` trains.
 OCSVM_NU_GRID = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2)
+OCSVM_GAMMA_GRID = (0.1, 0.2, 0.35, 0.5, 0.7, 1.0)
+
+
+@dataclass(frozen=True, order=True)
+class OcsvmSetting:
+    """One one-class SVM setting of the profiled grid: `nu`, and the kernel's `gamma` as
+    a multiple of the trained detector's "scale" value."""
+
+    nu: float
+    gamma_scale: float = 1.0
+
+    def describe(self) -> str:
+        return f"nu {self.nu:g}, gamma {self.gamma_scale:g} x scale"
+
+
+OCSVM_SETTINGS = tuple(OcsvmSetting(nu, g) for g in OCSVM_GAMMA_GRID for nu in OCSVM_NU_GRID)
 
 
 @dataclass(frozen=True)
@@ -86,8 +105,8 @@ class ChainResult:
     episodes: int
     punctured: int
     mean_errors: tuple[float, float] = field(default=(float("nan"), float("nan")))
-    # the one-class SVM's statistics at each `OCSVM_NU_GRID` value (nu -> name -> value)
-    ocsvm_by_nu: dict[float, dict[str, float]] = field(default_factory=dict)
+    # the one-class SVM's statistics at each of `OCSVM_SETTINGS` (setting -> name -> value)
+    ocsvm_by_setting: dict[OcsvmSetting, dict[str, float]] = field(default_factory=dict)
 
 
 def _statistic(result: DetectionResult, statistic: Statistic) -> float:
@@ -107,23 +126,23 @@ def _paper_rule(results: list[DetectionResult], key: str) -> DetectionResult:
 def statistics_of(
     target: CalibrationTarget,
     results: list[DetectionResult],
-    ocsvm_results: dict[float, list[DetectionResult]] | None = None,
+    ocsvm_results: dict[OcsvmSetting, list[DetectionResult]] | None = None,
 ) -> ChainResult:
     """The target's statistics from the paper-rule results of its test split, and the
-    one-class SVM's at each value of `nu` in `ocsvm_results` (nu -> its results)."""
+    one-class SVM's at each setting in `ocsvm_results` (setting -> its results)."""
     found: dict[DetectorKind, DetectionResult] = {}
     for kind in {s.detector for s in target.statistics}:
         found[kind] = _paper_rule(results, detector_key(kind, SelectionMethod.TTEST))
     values = {s.name: _statistic(found[s.detector], s.statistic) for s in target.statistics}
     ocsvm = [s for s in target.statistics if s.detector == DetectorKind.OCSVM]
-    by_nu = {
-        nu: {s.name: _statistic(_paper_rule(r, _OCSVM_KEY), s.statistic) for s in ocsvm}
-        for nu, r in (ocsvm_results or {}).items()
+    by_setting = {
+        setting: {s.name: _statistic(_paper_rule(r, _OCSVM_KEY), s.statistic) for s in ocsvm}
+        for setting, r in (ocsvm_results or {}).items()
     }
     ae = found[DetectorKind.AUTOENCODER]
     labels = ae.labels.astype(bool)
     means = (float(np.mean(ae.scores[~labels])), float(np.mean(ae.scores[labels])))
-    return ChainResult(values, len(labels), int(labels.sum()), means, by_nu)
+    return ChainResult(values, len(labels), int(labels.sum()), means, by_setting)
 
 
 _OCSVM_KEY = detector_key(DetectorKind.OCSVM, SelectionMethod.TTEST)
@@ -131,19 +150,22 @@ _OCSVM_KEY = detector_key(DetectorKind.OCSVM, SelectionMethod.TTEST)
 
 def _ocsvm_results(
     models: ModelSet, train: EpisodeSet, test: EpisodeSet
-) -> dict[float, list[DetectionResult]]:
-    """The trained one-class SVM refitted at each `OCSVM_NU_GRID` value on the same
+) -> dict[OcsvmSetting, list[DetectionResult]]:
+    """The trained one-class SVM refitted at each of `OCSVM_SETTINGS` on the same
     training features, and scored by the paper's rule (its own boundary) on `test`."""
     fitted = models.detector(_OCSVM_KEY)
     assert fitted.selection is not None
     working = ~train.is_punctured
     X = feature_views(train, models.config).paper60[working][:, list(fitted.selection.indices)]
-    out: dict[float, list[DetectionResult]] = {}
-    for nu in OCSVM_NU_GRID:
-        detector = clone(fitted.detector).set_params(nu=nu)
+    scale = fitted.detector.gamma_  # the width "scale" resolved to on these features
+    out: dict[OcsvmSetting, list[DetectionResult]] = {}
+    for setting in OCSVM_SETTINGS:
+        detector = clone(fitted.detector).set_params(
+            nu=setting.nu, gamma=setting.gamma_scale * scale
+        )
         detector.fit(X, np.zeros(len(X), bool), feature_names=fitted.selection.names)
         variant: TrainedDetector = replace(fitted, detector=detector)
-        out[nu] = evaluate_detectors([variant], {test.name: test}, models.config)
+        out[setting] = evaluate_detectors([variant], {test.name: test}, models.config)
     return out
 
 
@@ -171,7 +193,7 @@ def run_job(job: ChainJob) -> ChainResult:
         )
         train, _ = open_episodes(ref, catalog, default_split="train")
         test, _ = open_episodes(ref, catalog)
-        by_nu = _ocsvm_results(models, train, test)
-        return statistics_of(target, evaluation.detection, by_nu)
+        by_setting = _ocsvm_results(models, train, test)
+        return statistics_of(target, evaluation.detection, by_setting)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

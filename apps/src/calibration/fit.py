@@ -45,9 +45,9 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from punctures.apps.calibration.chain import ChainJob, ChainResult, run_job
+from punctures.apps.calibration.chain import ChainJob, ChainResult, OcsvmSetting, run_job
 from punctures.apps.calibration.history import History
-from punctures.apps.calibration.objective import Term, objective, profiled_nu, terms
+from punctures.apps.calibration.objective import Term, objective, profiled_setting, terms
 from punctures.apps.calibration.space import ParameterSpace, calibration_space
 from punctures.apps.calibration.targets import PAPER_DATASET1, get_target
 from punctures.datasets.catalog import code_version
@@ -105,7 +105,7 @@ class Evaluated:
     values: dict[str, float]
     objective: float
     terms: list[Term]
-    ocsvm_nu: float | None = None  # the profiled one-class SVM setting (`objective`)
+    ocsvm: OcsvmSetting | None = None  # the profiled one-class SVM setting (`objective`)
 
 
 @dataclass
@@ -182,8 +182,10 @@ class _Search:
     def _record(self, key: tuple[float, ...], result: ChainResult, replayed: bool) -> None:
         value = objective(self.target, result)
         values = self.space.values(self.space.params_at(np.array(key)))
-        nu = profiled_nu(self.target, result)
-        done = Evaluated(len(self.history) + 1, key, values, value, terms(self.target, result), nu)
+        setting = profiled_setting(self.target, result)
+        done = Evaluated(
+            len(self.history) + 1, key, values, value, terms(self.target, result), setting
+        )
         self.cache[key] = done
         self.history.append(done)
         if self.log:
@@ -195,7 +197,7 @@ class _Search:
 
         def detection(kind: str) -> str:
             acc, prec, rec = (m.get(f"{kind} {s}", math.nan) for s in _DETECTION)
-            setting = f" at nu {e.ocsvm_nu:g}" if kind == "ocsvm" and e.ocsvm_nu else ""
+            setting = f" at {e.ocsvm.describe()}" if kind == "ocsvm" and e.ocsvm else ""
             return f"{kind}{setting} {100 * acc:.2f} % (P {prec:.2f}, R {rec:.2f})"
 
         return (

@@ -18,10 +18,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-from punctures.apps.calibration.chain import ChainResult
+from punctures.apps.calibration.chain import ChainResult, OcsvmSetting
 from punctures.errors import InvalidInput
 
-FORMAT = 1
+FORMAT = 2  # 2: the one-class SVM's statistics per (nu, kernel width)
 Point = tuple[float, ...]
 
 
@@ -31,7 +31,10 @@ def _result_to_json(result: ChainResult) -> dict[str, Any]:
         "episodes": result.episodes,
         "punctured": result.punctured,
         "mean_errors": list(result.mean_errors),
-        "ocsvm_by_nu": [[nu, stats] for nu, stats in result.ocsvm_by_nu.items()],
+        "ocsvm_by_setting": [
+            [setting.nu, setting.gamma_scale, stats]
+            for setting, stats in result.ocsvm_by_setting.items()
+        ],
     }
 
 
@@ -42,7 +45,10 @@ def _result_from_json(data: dict[str, Any]) -> ChainResult:
         int(data["episodes"]),
         int(data["punctured"]),
         (float(working), float(punctured)),
-        {float(nu): {str(k): float(v) for k, v in s.items()} for nu, s in data["ocsvm_by_nu"]},
+        {
+            OcsvmSetting(float(nu), float(gamma)): {str(k): float(v) for k, v in s.items()}
+            for nu, gamma, s in data["ocsvm_by_setting"]
+        },
     )
 
 

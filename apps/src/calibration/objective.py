@@ -13,9 +13,10 @@ the objective is a chi-square: about one per statistic is as close as the data c
   over n episodes has a standard error of 1/sqrt(n) and the log ratio the sum of both.
 
 A detector setting the paper does not publish is a nuisance parameter, profiled out as
-in a profile likelihood: the one-class SVM's statistics are taken at the `nu` of
-`chain.OCSVM_NU_GRID` whose terms sum lowest (`profiled_nu`), so the fit moves the rig
-for what the rig changes, not for a false-alarm rate `nu` fixes.
+in a profile likelihood: the one-class SVM's statistics are taken at the setting (`nu`
+and kernel width) of `chain.OCSVM_SETTINGS` whose terms sum lowest (`profiled_setting`),
+so the fit moves the rig for what the rig changes, not for a false-alarm rate those
+settings fix.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from punctures.apps.calibration.chain import ChainResult
+from punctures.apps.calibration.chain import ChainResult, OcsvmSetting
 from punctures.apps.calibration.targets import CalibrationTarget, Statistic, TargetStatistic
 from punctures.pipeline.kinds import DetectorKind
 
@@ -65,28 +66,30 @@ def _chi2(terms: list[Term]) -> float:
     return value if math.isfinite(value) else FAILED
 
 
-def profiled_nu(target: CalibrationTarget, result: ChainResult) -> float | None:
-    """The one-class SVM `nu` whose statistics come closest to the paper's (None: the
-    result has no alternatives, and the trained detector's own statistics stand)."""
+def profiled_setting(target: CalibrationTarget, result: ChainResult) -> OcsvmSetting | None:
+    """The one-class SVM setting whose statistics come closest to the paper's, the
+    smallest `nu` and `gamma` among equals (None: the result has no alternatives, and
+    the trained detector's own statistics stand)."""
     ocsvm = [s for s in target.statistics if s.detector == DetectorKind.OCSVM]
-    if not result.ocsvm_by_nu or not ocsvm:
+    by_setting = result.ocsvm_by_setting
+    if not by_setting or not ocsvm:
         return None
     return min(
-        result.ocsvm_by_nu,
-        key=lambda nu: (
-            _chi2([_term(s, result.ocsvm_by_nu[nu][s.name], result) for s in ocsvm]),
-            nu,
+        by_setting,
+        key=lambda setting: (
+            _chi2([_term(s, by_setting[setting][s.name], result) for s in ocsvm]),
+            setting,
         ),
     )
 
 
 def terms(target: CalibrationTarget, result: ChainResult) -> list[Term]:
     """Every target statistic: the paper's value, the candidate's, the z-score (the
-    one-class SVM's at `profiled_nu`)."""
+    one-class SVM's at `profiled_setting`)."""
     measured = dict(result.statistics)
-    nu = profiled_nu(target, result)
-    if nu is not None:
-        measured |= result.ocsvm_by_nu[nu]
+    setting = profiled_setting(target, result)
+    if setting is not None:
+        measured |= result.ocsvm_by_setting[setting]
     return [_term(s, measured[s.name], result) for s in target.statistics]
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from punctures.apps.calibration.chain import OcsvmSetting
 from punctures.apps.calibration.fit import OPTIMISER, CalibrationResult, start_profile
 from punctures.apps.calibration.targets import get_target
 from punctures.apps.report import CALIBRATION_METHOD
@@ -25,8 +26,8 @@ def summary(result: CalibrationResult) -> str:
         f"objective (sum of squared z-scores): {start.objective:.2f} at the start, "
         f"{best.objective:.2f} at the end (evaluation {best.index})",
         f"campaign fraction: {s.fraction:g}",
-        "one-class SVM nu (profiled out, the paper gives none): "
-        f"{_nu(start.ocsvm_nu)} at the start, {_nu(best.ocsvm_nu)} at the end",
+        "one-class SVM setting (profiled out, the paper gives none): "
+        f"{_setting(start.ocsvm)} at the start, {_setting(best.ocsvm)} at the end",
         f"started from: {_start(result)}",
         "fitted parameters (start -> fitted, physical range):",
     ]
@@ -42,8 +43,8 @@ def summary(result: CalibrationResult) -> str:
     return "\n".join(lines)
 
 
-def _nu(value: float | None) -> str:
-    return "none" if value is None else f"{value:g}"
+def _setting(value: OcsvmSetting | None) -> str:
+    return "none" if value is None else value.describe()
 
 
 def _start(result: CalibrationResult) -> str:
