@@ -126,17 +126,17 @@ def _paper_rule(results: list[DetectionResult], key: str) -> DetectionResult:
 def statistics_of(
     target: CalibrationTarget,
     results: list[DetectionResult],
-    ocsvm_results: dict[OcsvmSetting, list[DetectionResult]] | None = None,
+    ocsvm_results: dict[OcsvmSetting, DetectionResult] | None = None,
 ) -> ChainResult:
     """The target's statistics from the paper-rule results of its test split, and the
-    one-class SVM's at each setting in `ocsvm_results` (setting -> its results)."""
+    one-class SVM's at each setting in `ocsvm_results` (setting -> its paper-rule result)."""
     found: dict[DetectorKind, DetectionResult] = {}
     for kind in {s.detector for s in target.statistics}:
         found[kind] = _paper_rule(results, detector_key(kind, SelectionMethod.TTEST))
     values = {s.name: _statistic(found[s.detector], s.statistic) for s in target.statistics}
     ocsvm = [s for s in target.statistics if s.detector == DetectorKind.OCSVM]
     by_setting = {
-        setting: {s.name: _statistic(_paper_rule(r, _OCSVM_KEY), s.statistic) for s in ocsvm}
+        setting: {s.name: _statistic(r, s.statistic) for s in ocsvm}
         for setting, r in (ocsvm_results or {}).items()
     }
     ae = found[DetectorKind.AUTOENCODER]
@@ -150,23 +150,27 @@ _OCSVM_KEY = detector_key(DetectorKind.OCSVM, SelectionMethod.TTEST)
 
 def _ocsvm_results(
     models: ModelSet, train: EpisodeSet, test: EpisodeSet
-) -> dict[OcsvmSetting, list[DetectionResult]]:
+) -> dict[OcsvmSetting, DetectionResult]:
     """The trained one-class SVM refitted at each of `OCSVM_SETTINGS` on the same
-    training features, and scored by the paper's rule (its own boundary) on `test`."""
+    training features, and scored by the paper's rule (its own boundary) on `test`: one
+    scoring of every variant, so the test features are computed once."""
     fitted = models.detector(_OCSVM_KEY)
     assert fitted.selection is not None
     working = ~train.is_punctured
     X = feature_views(train, models.config).paper60[working][:, list(fitted.selection.indices)]
     scale = fitted.detector.gamma_  # the width "scale" resolved to on these features
-    out: dict[OcsvmSetting, list[DetectionResult]] = {}
+    variants: dict[str, tuple[OcsvmSetting, TrainedDetector]] = {}
     for setting in OCSVM_SETTINGS:
         detector = clone(fitted.detector).set_params(
             nu=setting.nu, gamma=setting.gamma_scale * scale
         )
         detector.fit(X, np.zeros(len(X), bool), feature_names=fitted.selection.names)
-        variant: TrainedDetector = replace(fitted, detector=detector)
-        out[setting] = evaluate_detectors([variant], {test.name: test}, models.config)
-    return out
+        key = f"{_OCSVM_KEY} at {setting.describe()}"
+        variants[key] = (setting, replace(fitted, key=key, detector=detector))
+    scored = evaluate_detectors(
+        [variant for _, variant in variants.values()], {test.name: test}, models.config
+    )
+    return {setting: _paper_rule(scored, key) for key, (setting, _) in variants.items()}
 
 
 def run_job(job: ChainJob) -> ChainResult:
