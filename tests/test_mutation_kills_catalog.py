@@ -7,8 +7,10 @@ the CLI). References are independent: hashlib on the file's bytes, the YAML text
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
+import threading
 from pathlib import Path
 
 import pytest
@@ -484,3 +486,73 @@ def test_the_code_version_adds_the_commit_of_a_checkout(
         capture_output=True, text=True, check=True,
     ).stdout.strip()  # fmt: skip
     assert cat.code_version() == f"softbot-punctures {__version__} (git {head})"
+
+
+# -- the survivors of the whole-module run ------------------------------------------------
+
+
+def test_entries_are_frozen(tmp_path: Path) -> None:
+    """A catalog entry read once is the entry: nothing that holds it can change it."""
+    entry = _entry(tmp_path)
+    for value, name in (
+        (entry, "version"),
+        (entry.splits[0], "sha256"),
+        (entry.sources[0], "file"),
+    ):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(value, name, "changed")
+
+
+def test_a_second_catalog_writer_waits_for_the_first(tmp_path: Path) -> None:
+    """The catalog's lock waits (a build takes a moment), it does not refuse."""
+    path = tmp_path / "catalog.yaml"
+    held, release = threading.Event(), threading.Event()
+
+    def first() -> None:
+        with cat.locked(path):
+            held.set()
+            release.wait(10)
+
+    thread = threading.Thread(target=first)
+    thread.start()
+    assert held.wait(10)
+    threading.Timer(0.2, release.set).start()
+    with cat.locked(path):  # blocks until the first lets go; raising would fail the test
+        assert release.is_set()
+    thread.join(10)
+
+
+def test_verify_goes_on_after_a_missing_split(tmp_path: Path) -> None:
+    c = cat.load_catalog(_saved(tmp_path, _entry(tmp_path)))
+    (tmp_path / "data" / "train.parquet").unlink()
+    (tmp_path / "data" / "test.parquet").write_bytes(b"abcdf")
+    problems = cat.verify_entry(c, c.entries[0]).problems
+    assert problems[0] == "data/train.parquet is missing (split train)"
+    assert problems[1].startswith("data/test.parquet changed: sha256 ")
+    assert len(problems) == 2
+
+
+@pytest.mark.parametrize("recorded", ["0" * 64, "f" * 64])
+def test_a_split_is_changed_whichever_way_its_digest_sorts(tmp_path: Path, recorded: str) -> None:
+    entry = _entry(tmp_path)
+    train = dataclasses.replace(entry.splits[0], sha256=recorded)
+    c = cat.load_catalog(
+        _saved(tmp_path, dataclasses.replace(entry, splits=(train, entry.splits[1])))
+    )
+    problems = cat.verify_entry(c, c.entries[0]).problems
+    assert len(problems) == 1 and problems[0].startswith("data/train.parquet changed: sha256 ")
+
+
+def test_without_one_here_the_default_catalog_is_the_checkouts(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    here, repo = tmp_path / "here", tmp_path / "repo"
+    here.mkdir()
+    repo.mkdir()
+    monkeypatch.chdir(here)
+    monkeypatch.setattr(cat, "_checkout_root", lambda: repo)
+    assert cat.default_catalog_path() == here / "catalog.yaml"  # neither has one
+    (repo / "catalog.yaml").write_text("datasets: []\n")
+    assert cat.default_catalog_path() == repo / "catalog.yaml"
+    (here / "catalog.yaml").write_text("datasets: []\n")
+    assert cat.default_catalog_path() == here / "catalog.yaml"
