@@ -556,3 +556,57 @@ def test_without_one_here_the_default_catalog_is_the_checkouts(
     assert cat.default_catalog_path() == repo / "catalog.yaml"
     (here / "catalog.yaml").write_text("datasets: []\n")
     assert cat.default_catalog_path() == here / "catalog.yaml"
+
+
+def test_a_missing_version_is_named_with_the_versions_of_that_name_only(tmp_path: Path) -> None:
+    c = cat.load_catalog(
+        _saved(tmp_path, _entry(tmp_path), _entry(tmp_path, version="2.0.0", name="dataset2"))
+    )
+    with pytest.raises(InvalidInput, match=r"versions of dataset1: 1\.0\.0$"):
+        c.get("dataset1@9.9.9")
+
+
+def test_a_catalog_of_an_earlier_format_is_damaged(tmp_path: Path) -> None:
+    path = _saved(tmp_path, _entry(tmp_path))
+    data = _yaml(path)
+    for other in ("punctures-catalog/0", "punctures-catalog/2"):
+        _rewrite(path, {**data, "format": other})
+        with pytest.raises(DamagedData, match=f"catalog format '{other}'"):
+            cat.load_catalog(path)
+
+
+@pytest.mark.parametrize("recorded", ["0" * 64, "f" * 64])
+def test_a_changed_source_or_split_is_found_whichever_way_its_digest_sorts(
+    tmp_path: Path, recorded: str
+) -> None:
+    entry = _entry(tmp_path)
+    source = dataclasses.replace(entry.sources[0], sha256=recorded)
+    test = dataclasses.replace(entry.splits[1], sha256=recorded)
+    changed = dataclasses.replace(entry, sources=(source,), splits=(entry.splits[0], test))
+    path = _saved(tmp_path, changed)
+    sources = tmp_path / "recordings"
+    (sources / "camp").mkdir(parents=True)
+    (sources / "camp" / "session-0001.mcap").write_bytes(b"recording")
+    c = cat.load_catalog(path)
+    problems = cat.verify_entry(c, c.entries[0], sources).problems
+    assert [p.split(" ")[0] for p in problems] == ["source", "data/test.parquet"]
+    with pytest.raises(DamagedData, match="changed since it was built"):
+        cat.verified_split_path("dataset1@1.0.0:test", path)
+
+
+def test_the_code_version_without_git_is_the_package_alone(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A checkout on a machine without git (or whose git hangs) still has a version."""
+    import subprocess
+
+    repo = tmp_path / "checkout"
+    (repo / ".git").mkdir(parents=True)
+    monkeypatch.setattr(cat, "_checkout_root", lambda: repo)
+    for error in (FileNotFoundError("git"), subprocess.TimeoutExpired("git", 5)):
+
+        def fail(*args: object, error: Exception = error, **kwargs: object) -> None:
+            raise error
+
+        monkeypatch.setattr(subprocess, "run", fail)
+        assert cat.code_version() == f"softbot-punctures {__version__}"
