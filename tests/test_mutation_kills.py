@@ -7,6 +7,7 @@ recording: the slow end-to-end tests elsewhere cover the same code through the C
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import struct
@@ -381,6 +382,38 @@ def test_unbiased_skewness_is_the_adjusted_fisher_pearson_estimator() -> None:
         g1 = np.mean(d**3) / np.mean(d**2) ** 1.5
         want = g1 * np.sqrt(n * (n - 1)) / (n - 2)  # MATLAB's skewness(x, 0)
         assert got[0, a * len(FEATURES) + k] == pytest.approx(want, rel=1e-9)
+
+
+def test_the_kurtosis_conventions_of_a_light_tailed_signal() -> None:
+    """A sine's kurtosis is 1.5, under the normal's 3: the excess and the adjusted
+    estimator subtract 3 from it (a test on a heavy-tailed signal alone cannot tell a
+    subtraction from a remainder there)."""
+    n = 400
+    x = np.sin(2 * np.pi * 7 * np.arange(n) / n)
+    seg = np.broadcast_to(x, (1, 6, n)).copy()
+    mask = np.ones((1, n), bool)
+    k = FEATURES.index("kurtosis")
+    d = x - x.mean()
+    pearson = np.mean(d**4) / np.mean(d**2) ** 2
+    assert pearson == pytest.approx(1.5, rel=1e-6)
+    fisher = extract(seg, mask, FeatureConventions(kurtosis="fisher"))[0, k]
+    assert fisher == pytest.approx(pearson - 3, rel=1e-9)
+    adjusted = ((n + 1) * (pearson - 3) + 6) * (n - 1) / ((n - 2) * (n - 3)) + 3
+    got = extract(seg, mask, FeatureConventions(bias=False))[0, k]
+    assert got == pytest.approx(adjusted, rel=1e-9) and got < 3
+
+
+def test_the_peak_of_small_values_is_their_largest_magnitude() -> None:
+    x = np.array([0.001, -0.004, 0.002, 0.0005])
+    seg = np.broadcast_to(x, (1, 6, 4)).copy()
+    got = extract(seg, np.ones((1, 4), bool))[0, FEATURES.index("peak")]
+    assert got == pytest.approx(0.004, rel=1e-12)
+
+
+def test_feature_conventions_are_frozen() -> None:
+    conv = FeatureConventions()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        conv.kurtosis = "fisher"  # type: ignore[misc]
 
 
 def test_a_feature_that_overflows_is_0_never_inf() -> None:
