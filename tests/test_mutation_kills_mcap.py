@@ -194,6 +194,56 @@ def test_concat_keeps_order_and_a_matrix_when_it_can() -> None:
     assert mixed.log_time.tolist() == [0, 1, 3, 4, 5]
 
 
+def test_concat_of_a_matrix_and_a_list_or_of_two_widths_keeps_every_payload() -> None:
+    matrix = ch.ChannelMessages(
+        np.arange(2, dtype=np.int64),
+        np.arange(2, dtype=np.uint32),
+        np.frombuffer(b"abcd", np.uint8).reshape(2, 2),
+    )
+    listed = ch.ChannelMessages(np.array([2], np.int64), np.array([2], np.uint32), [b"ef"])
+    assert ch.concat([matrix, listed]).payloads == [b"ab", b"cd", b"ef"]
+    wide = ch.ChannelMessages(
+        np.array([3], np.int64), np.array([3], np.uint32), np.frombuffer(b"xyz", np.uint8)[None]
+    )
+    assert ch.concat([matrix, wide]).payloads == [b"ab", b"cd", b"xyz"]
+
+
+def test_a_chain_starting_with_a_message_shorter_than_its_fields_is_not_a_chain() -> None:
+    """Long enough for a header as a whole, so the length check itself must refuse it."""
+    for length in (4, HEAD - 10):
+        short = struct.pack("<BQ", MESSAGE, length) + b"\x00" * length
+        assert ch.chain_positions(_arr(short + message(1, 0, 0, b"ab"))) is None
+
+
+def test_a_record_of_a_later_opcode_inside_the_chain_is_not_a_message() -> None:
+    first, second = message(1, 0, 0, b"abcdef"), message(1, 1, 1, b"ghijkl")
+    for op in (0x06, 0x09, 0x0F):
+        inside = first + other(op, b"\x00" * 40) + second  # long enough for a message
+        assert ch.chain_positions(_arr(inside)) is None
+
+
+def test_a_chain_of_messages_without_payloads_is_found_by_the_fast_path() -> None:
+    records = [message(1, i, i, b"") for i in range(3)]
+    got = ch.chain_positions(_arr(b"".join(records)))
+    assert got is not None and got[1].tolist() == [HEAD - 9] * 3
+
+
+def test_walk_records_refuses_eight_trailing_bytes_and_a_21_byte_message() -> None:
+    whole = message(1, 0, 0, b"abcd")
+    with pytest.raises(ValueError, match="the chunk ends inside a record"):
+        ch.walk_records(whole + b"\x05" * 8)
+    short = struct.pack("<BQ", MESSAGE, HEAD - 10) + b"\x00" * (HEAD - 10)
+    with pytest.raises(ValueError, match="at offset 0 is shorter than its fields"):
+        ch.walk_records(short)
+
+
+def test_a_compression_name_that_sorts_after_zstd_is_unknown() -> None:
+    data = zstandard.ZstdCompressor().compress(b"payload")
+    for name in ("zz", "zstd2"):
+        with pytest.raises(ValueError, match=f"unknown chunk compression '{name}'"):
+            ch.decompress(name, data, 7)
+
+
 # -- decompression ------------------------------------------------------------------------
 
 
