@@ -15,28 +15,29 @@ params:
     gamma: 1.4
     laminar_ratio: 0.995
   pneumatics:
-    chamber_volume_ml: 4.991046760256568
-    chamber_compliance_ml_per_kpa: 0.14909595349769494
+    chamber_volume_ml: 4.99227852774681
+    chamber_compliance_ml_per_kpa: 0.1491674032393665
     valve_orifice_mm: 0.8
     valve_cd: 0.65
-    puncture_cd: 0.6382818054087559
+    puncture_cd: 0.6383632213723409
     valve_open_delay_ms: 6.0
-    valve_close_delay_ms: 4.011423483368804
-    valve_time_constant_ms: 1.5896249216024838
+    valve_close_delay_ms: 4.012754111218853
+    valve_time_constant_ms: 1.5901727341657146
     pump_flow_lpm: 3.0
     pump_stall_kpa: 55.0
     pump_stroke_hz: 70.0
-    manifold_volume_ml: 19.953595418090668
-    nominal_pressure_kpa: 11.415072707896423
+    manifold_volume_ml: 19.960917476632748
+    nominal_pressure_kpa: 11.685376007272831
   mechanics:
+    chambers: 7
     segment_length_mm: 15.0
     segment_width_mm: 20.0
-    segment_mass_g: 3.95511258847298
+    segment_mass_g: 3.9561199613049123
     tip_mass_g: 3.0
-    bending_stiffness_nm_per_rad: 0.3626184580386937
-    pressure_stiffening_per_kpa: 0.01241206545504737
-    moment_nm_per_kpa: 0.00048554777578967227
-    damping_s: 0.005185955605226418
+    bending_stiffness_nm_per_rad: 0.3627922320046827
+    pressure_stiffening_per_kpa: 0.01240235230095846
+    moment_nm_per_kpa: 0.000485725949655826
+    damping_s: 0.005188116235470157
     modulus_per_k: 0.003411222923418046
     damping_per_k: -0.004
     gravity: 9.80665
@@ -44,8 +45,8 @@ params:
     contact_damping_ns_per_m: 1.0
     contact_preload_mm: 3.0
   imu_noise:
-    accel_noise_ug_per_rthz: 385.5297513323831
-    gyro_noise_dps_per_rthz: 0.005049046777692524
+    accel_noise_ug_per_rthz: 385.605749705125
+    gyro_noise_dps_per_rthz: 0.005050220009995274
     accel_bias_mg_std: 30.0
     gyro_bias_dps_std: 2.0
     scale_error_std: 0.01
@@ -71,17 +72,17 @@ params:
     stiffness_cv: 0.06
     orifice_cv: 0.05
     valve_delay_std_ms: 0.8
-    valve_open_jitter_ms: 1.8699901605897442
-    valve_close_jitter_ms: 0.16492424557921545
-    pressure_episode_std_kpa: 0.7301371471893943
-    pressure_chamber_std_kpa: 0.24773294299540283
-    supply_std_kpa: 7.81294764510015
-    pump_pulsation: 0.8724402407376072
-    temperature_episode_std_k: 0.23515460836623353
-    temperature_drift_k: 4.988917923107352
+    valve_open_jitter_ms: 1.8554024792562924
+    valve_close_jitter_ms: 0.1635342342781877
+    pressure_episode_std_kpa: 0.7273214098341265
+    pressure_chamber_std_kpa: 0.21034010930591163
+    supply_std_kpa: 6.578223167272106
+    pump_pulsation: 0.8731786305834405
+    temperature_episode_std_k: 0.235353631481985
+    temperature_drift_k: 4.993140294066537
     temperature_period_s: 1800.0
-    residual_tip_mm: 0.009980353910494916
-    puncture_area_cv: 0.09911371159337667
+    residual_tip_mm: 0.009988800783577136
+    puncture_area_cv: 0.09919759648864643
     contact_preload_std_mm: 0.15
   dt_ms: 1.0
   inter_episode_s: 1.0
@@ -99,37 +100,38 @@ provenance:
     iforest precision: 0.83
     iforest recall: 1.0
   seed: 0
-  code_version: softbot-punctures 0.1.0 (git 2fdb6dc4e6ce)
+  code_version: softbot-punctures 0.1.0 (git d8d3c70449a8)
   recordings: []
   log: "target: paper-dataset1 (the paper's published Dataset 1 statistics only)\n\
     optimiser: scipy.optimize.minimize(method='COBYLA') with bounds, on log parameters\n\
-    evaluations: 104 (budget 150); stopped: the best objective fell by 0.00 (< 1)\
-    \ over the last 25 evaluations\nobjective (sum of squared z-scores): 245.13 at\
-    \ the start, 183.63 at the end (evaluation 79)\ncampaign fraction: 1\none-class\
-    \ SVM nu (profiled out, the paper gives none): 0.002 at the start, 0.002 at the\
-    \ end\nstarted from: rig profile 'paper-calibrated' (paper-calibrated, sha256\
-    \ 53036bd73d05326fc2318203221d0d1467993580c2ddd7e70083e660f4703cb2)\nfitted parameters\
-    \ (start -> fitted, physical range):\n  variation.valve_open_jitter_ms: 1.687\
-    \ -> 1.87 [0, 3] ms\n  variation.valve_close_jitter_ms: 0.2 -> 0.1649 [0, 3] ms\n\
-    \  variation.pressure_episode_std_kpa: 0.6 -> 0.7301 [0, 3] kPa\n  variation.pressure_chamber_std_kpa:\
-    \ 0.3 -> 0.2477 [0, 2] kPa\n  variation.supply_std_kpa: 8 -> 7.813 [0, 8] kPa\n\
-    \  variation.pump_pulsation: 1 -> 0.8724 [0, 1]\n  variation.temperature_episode_std_k:\
-    \ 0.2 -> 0.2352 [0, 2] K\n  variation.temperature_drift_k: 5 -> 4.989 [0, 5] K\n\
-    \  variation.residual_tip_mm: 0.01 -> 0.00998 [0, 0.2] mm\n  variation.puncture_area_cv:\
-    \ 0.1 -> 0.09911 [0, 0.5]\n  pneumatics.chamber_volume_ml: 5 -> 4.991 [2, 15]\
-    \ mL\n  pneumatics.chamber_compliance_ml_per_kpa: 0.15 -> 0.1491 [0.01, 0.5] mL/kPa\n\
-    \  pneumatics.puncture_cd: 0.65 -> 0.6383 [0.3, 0.85]\n  pneumatics.valve_close_delay_ms:\
-    \ 4 -> 4.011 [1, 15] ms\n  pneumatics.valve_time_constant_ms: 1.5 -> 1.59 [0.3,\
-    \ 5] ms\n  pneumatics.manifold_volume_ml: 20 -> 19.95 [5, 100] mL\n  pneumatics.nominal_pressure_kpa:\
-    \ 11.82 -> 11.42 [5, 40] kPa\n  mechanics.bending_stiffness_nm_per_rad: 0.35 ->\
-    \ 0.3626 [0.03, 1.5] N m/rad\n  mechanics.pressure_stiffening_per_kpa: 0.015 ->\
-    \ 0.01241 [0, 0.05] 1/kPa\n  mechanics.moment_nm_per_kpa: 0.0005 -> 0.0004855\
-    \ [0.0001, 0.002] N m/kPa\n  mechanics.damping_s: 0.005264 -> 0.005186 [0.001,\
-    \ 0.03] s\n  mechanics.segment_mass_g: 4 -> 3.955 [1.5, 12] g\n  imu_noise.accel_noise_ug_per_rthz:\
-    \ 386.8 -> 385.5 [200, 1000] ug/√Hz\n  imu_noise.gyro_noise_dps_per_rthz: 0.005\
-    \ -> 0.005049 [0.003, 0.02] deg/s/√Hz\nstatistics (paper, start, fitted):\n  autoencoder\
-    \ error_ratio: 11.6, 27.2, 18.07\n  autoencoder accuracy: 0.9685, 0.9492, 0.9516\n\
-    \  autoencoder precision: 0.97, 0.9896, 0.975\n  autoencoder recall: 0.96, 0.9095,\
-    \ 0.9286\n  ocsvm accuracy: 0.9903, 0.9613, 0.9613\n  ocsvm precision: 1, 0.9292,\
-    \ 0.9292\n  ocsvm recall: 0.98, 1, 1\n  iforest accuracy: 0.8959, 0.9225, 0.9298\n\
-    \  iforest precision: 0.83, 0.8739, 0.8851\n  iforest recall: 1, 0.9905, 0.9905"
+    evaluations: 60 (budget 150); stopped: the best objective fell by 0.00 (< 1) over\
+    \ the last 25 evaluations\nobjective (sum of squared z-scores): 69.87 at the start,\
+    \ 58.35 at the end (evaluation 35)\ncampaign fraction: 1\none-class SVM setting\
+    \ (profiled out, the paper gives none): nu 0.002, gamma 0.35 x scale at the start,\
+    \ nu 0.002, gamma 0.35 x scale at the end\nstarted from: rig profile 'paper-calibrated'\
+    \ (paper-calibrated, sha256 a2c8ccbee8d62eaa98c700024e80c132d68e2944a2e4e73989eaaeb8db4d3428)\n\
+    fitted parameters (start -> fitted, physical range):\n  variation.valve_open_jitter_ms:\
+    \ 1.87 -> 1.855 [0, 3] ms\n  variation.valve_close_jitter_ms: 0.1649 -> 0.1635\
+    \ [0, 3] ms\n  variation.pressure_episode_std_kpa: 0.7301 -> 0.7273 [0, 3] kPa\n\
+    \  variation.pressure_chamber_std_kpa: 0.2477 -> 0.2103 [0, 2] kPa\n  variation.supply_std_kpa:\
+    \ 7.813 -> 6.578 [0, 8] kPa\n  variation.pump_pulsation: 0.8724 -> 0.8732 [0,\
+    \ 1]\n  variation.temperature_episode_std_k: 0.2352 -> 0.2354 [0, 2] K\n  variation.temperature_drift_k:\
+    \ 4.989 -> 4.993 [0, 5] K\n  variation.residual_tip_mm: 0.00998 -> 0.009989 [0,\
+    \ 0.2] mm\n  variation.puncture_area_cv: 0.09911 -> 0.0992 [0, 0.5]\n  pneumatics.chamber_volume_ml:\
+    \ 4.991 -> 4.992 [2, 15] mL\n  pneumatics.chamber_compliance_ml_per_kpa: 0.1491\
+    \ -> 0.1492 [0.01, 0.5] mL/kPa\n  pneumatics.puncture_cd: 0.6383 -> 0.6384 [0.3,\
+    \ 0.85]\n  pneumatics.valve_close_delay_ms: 4.011 -> 4.013 [1, 15] ms\n  pneumatics.valve_time_constant_ms:\
+    \ 1.59 -> 1.59 [0.3, 5] ms\n  pneumatics.manifold_volume_ml: 19.95 -> 19.96 [5,\
+    \ 100] mL\n  pneumatics.nominal_pressure_kpa: 11.42 -> 11.69 [5, 40] kPa\n  mechanics.bending_stiffness_nm_per_rad:\
+    \ 0.3626 -> 0.3628 [0.03, 1.5] N m/rad\n  mechanics.pressure_stiffening_per_kpa:\
+    \ 0.01241 -> 0.0124 [0, 0.05] 1/kPa\n  mechanics.moment_nm_per_kpa: 0.0004855\
+    \ -> 0.0004857 [0.0001, 0.002] N m/kPa\n  mechanics.damping_s: 0.005186 -> 0.005188\
+    \ [0.001, 0.03] s\n  mechanics.segment_mass_g: 3.955 -> 3.956 [1.5, 12] g\n  imu_noise.accel_noise_ug_per_rthz:\
+    \ 385.5 -> 385.6 [200, 1000] ug/√Hz\n  imu_noise.gyro_noise_dps_per_rthz: 0.005049\
+    \ -> 0.00505 [0.003, 0.02] deg/s/√Hz\nstatistics (paper, start, fitted):\n  autoencoder\
+    \ error_ratio: 11.6, 18.07, 19.38\n  autoencoder accuracy: 0.9685, 0.9516, 0.9588\n\
+    \  autoencoder precision: 0.97, 0.975, 0.9849\n  autoencoder recall: 0.96, 0.9286,\
+    \ 0.9333\n  ocsvm accuracy: 0.9903, 0.9685, 0.9734\n  ocsvm precision: 1, 0.9758,\
+    \ 0.9807\n  ocsvm recall: 0.98, 0.9619, 0.9667\n  iforest accuracy: 0.8959, 0.9298,\
+    \ 0.9249\n  iforest precision: 0.83, 0.8851, 0.8745\n  iforest recall: 1, 0.9905,\
+    \ 0.9952"
