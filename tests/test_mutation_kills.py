@@ -314,6 +314,24 @@ def test_a_long_run_without_delimiter_is_dropped_and_the_stream_recovers() -> No
     assert parser.bad_frames == 2  # a frame arriving in pieces is not noise
 
 
+def test_an_empty_body_parses_and_a_well_formed_oversize_frame_does_not() -> None:
+    (empty,) = codec.FrameParser().feed(codec.encode_frame(codec.TLM_ACK, 3))
+    assert (empty.type, empty.seq, empty.body) == (codec.TLM_ACK, 3, b"")
+    # one byte longer than the firmware ever sends, with a valid CRC: refused by length
+    raw = bytes([codec.TLM_IMU, 1, 0]) + bytes(range(1, codec.FRAME_MAX_PAYLOAD))
+    raw += struct.pack("<H", codec.crc16(raw))
+    encoded = codec.cobs_encode(raw)
+    assert len(encoded) > codec.FRAME_MAX_PAYLOAD + 2
+    assert codec.parse_frame(encoded) is None
+
+
+def test_empty_chunks_between_delimiters_are_skipped_not_the_end() -> None:
+    parser = codec.FrameParser()
+    frames = [codec.encode_frame(codec.TLM_IMU, seq, bytes(4)) for seq in (1, 2)]
+    got = parser.feed(b"\x00\x00" + frames[0] + b"\x00" + frames[1])
+    assert [f.seq for f in got] == [1, 2] and parser.bad_frames == 0
+
+
 def test_commands_and_telemetry_have_the_firmwares_layout() -> None:
     kind, body = codec.configure(1, 2, 3, 0, 0b101, 4, True, 500, 100, 2000, 900)
     assert kind == codec.CMD_CONFIGURE and len(body) == 15  # cmd_configure's length check
