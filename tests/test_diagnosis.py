@@ -169,10 +169,13 @@ def test_recorded_sweep_decodes_with_its_own_schemas(models_dir, tmp_path):
     )
 
 
-def test_sweep_folder_is_what_punctures_record_writes(models_dir, tmp_path, capsys):
+def test_sweep_folder_is_what_punctures_record_writes(models_dir, tmp_path, capsys, monkeypatch):
     """One way to write a campaign: recording the sweep's plan with `punctures record`
-    gives the same plan, manifest and messages as the recorded sweep."""
+    gives the same plan, manifest and messages as the recorded sweep. Both are given one
+    creation time: log times are rig times plus it, and two runs a second apart differ."""
     from punctures.apps.diagnosis import sweep_plan, sweep_protocol
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1767268800")
 
     condition = Condition({2: 1.06})
     rig = SimulatedRig(seed=5)
