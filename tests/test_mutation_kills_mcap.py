@@ -217,9 +217,24 @@ def test_a_chain_starting_with_a_message_shorter_than_its_fields_is_not_a_chain(
 
 def test_a_record_of_a_later_opcode_inside_the_chain_is_not_a_message() -> None:
     first, second = message(1, 0, 0, b"abcdef"), message(1, 1, 1, b"ghijkl")
-    for op in (0x06, 0x09, 0x0F):
+    for op in (0x01, 0x03, 0x04, 0x06, 0x09, 0x0F):  # header, schema, channel, later ones
         inside = first + other(op, b"\x00" * 40) + second  # long enough for a message
         assert ch.chain_positions(_arr(inside)) is None
+
+
+def test_a_first_message_whose_length_runs_past_the_buffer_is_not_a_chain() -> None:
+    """No candidate fits at all: None, not an error."""
+    beyond = struct.pack("<BQ", MESSAGE, 10**6) + b"\x00" * 40
+    assert ch.chain_positions(_arr(beyond)) is None
+
+
+def test_messages_of_falling_sizes_keep_each_payload() -> None:
+    """The first message the longest: one size for all would read into the next."""
+    parts = [message(7, 1, 5, b"wxyz"), message(7, 2, 6, b"a"), message(7, 3, 7, b"bc")]
+    buf = b"".join(parts)
+    starts, lens = offsets_of(parts)
+    got = ch.group_messages(buf, np.array(starts), np.array(lens))[7]
+    assert got.payloads == [b"wxyz", b"a", b"bc"]
 
 
 def test_a_chain_of_messages_without_payloads_is_found_by_the_fast_path() -> None:
