@@ -744,3 +744,83 @@ def test_a_message_index_listing_a_message_twice_is_not_trusted(tmp_path) -> Non
     scan = scan_mcap(tmp_path / "d.mcap")
     for c, m in whole.messages.items():
         assert scan.messages[c].sequence.tolist() == m.sequence.tolist()
+
+
+# -- which path a scan takes: the fallbacks give the same messages, slower ---------------
+
+
+def _ours(path) -> None:
+    """A two-episode session of this toolkit's writer: Schema and Channel records at the
+    top level, every chunk only Messages, each chunk followed by its Message Indexes."""
+    from punctures.recorder.plans import parse_plan
+    from punctures.recorder.rig import EpisodeRequest
+    from punctures.recorder.session import SessionInfo, SessionWriter
+    from punctures.recorder.sim import SimulatedRig
+
+    plan = parse_plan({"name": "t", "blocks": [{"chambers": [1, 2], "repetitions": 1}]})
+    rig = SimulatedRig(seed=1)
+    eps = plan.episodes()
+    info = SessionInfo("t", "id", plan.sha256(), plan.to_yaml(), 1, 0, 2, 1, "sim", False, "test")
+    w = SessionWriter(path, info, rig.describe(), with_pressure=False, with_force=False)
+    streams = rig.run_many([EpisodeRequest(e.protocol, e.chamber, e.condition) for e in eps])
+    for ep, stream in zip(eps, streams, strict=True):
+        w.write_episode(stream, ep)
+    w.close()
+
+
+def _refuse(*args: object, **kwargs: object) -> None:
+    raise AssertionError("a slower path was taken")
+
+
+def _same_messages(a, b) -> bool:
+    return sorted(a.messages) == sorted(b.messages) and all(
+        np.array_equal(a.messages[c].log_time, b.messages[c].log_time)
+        and [a.messages[c].payload(i) for i in range(len(a.messages[c]))]
+        == [b.messages[c].payload(i) for i in range(len(b.messages[c]))]
+        for c in a.messages
+    )
+
+
+def test_our_recordings_are_read_through_their_message_indexes_alone(tmp_path, monkeypatch) -> None:
+    from punctures.recorder import mcap_scan as scanner
+
+    _ours(tmp_path / "s.mcap")
+    reference = scanner.scan_mcap(tmp_path / "s.mcap")
+    for name in ("chain_positions", "walk_records"):
+        monkeypatch.setattr(scanner, name, _refuse)
+    monkeypatch.setattr(scanner.McapStream, "_indexed", _refuse)
+    monkeypatch.setattr(scanner.McapStream, "_slow", _refuse)
+    fast = scanner.scan_mcap(tmp_path / "s.mcap")
+    assert fast.complete and fast.problems == [] and len(fast.messages) >= 3
+    assert _same_messages(fast, reference)
+
+
+def test_channel_records_inside_indexed_chunks_are_read_between_the_messages(
+    tmp_path, monkeypatch
+) -> None:
+    """The stock writer puts Schema and Channel records inside its chunks: the index
+    still places the messages, and only the records between them are walked."""
+    from punctures.recorder import mcap_scan as scanner
+
+    _stock_file(tmp_path / "f.mcap")
+    reference = scanner.scan_mcap(tmp_path / "f.mcap")
+    monkeypatch.setattr(scanner.McapStream, "_slow", _refuse)
+    monkeypatch.setattr(scanner, "chain_positions", _refuse)
+    fast = scanner.scan_mcap(tmp_path / "f.mcap")
+    assert fast.complete and fast.problems == [] and sorted(fast.channels) == [1, 2]
+    assert fast.channels == reference.channels and fast.schemas == reference.schemas
+    assert _same_messages(fast, reference)
+
+
+def test_metadata_named_before_the_clock_record_is_just_metadata(tmp_path) -> None:
+    from mcap.writer import Writer
+
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    with open(tmp_path / "m.mcap", "wb") as fh:
+        w = Writer(fh)
+        w.start(profile="", library="stock")
+        w.add_metadata("a-note", {"text": "not a clock"})
+        w.finish()
+    scan = scan_mcap(tmp_path / "m.mcap")
+    assert scan.complete and scan.problems == [] and scan.clock_offset_ns == 0
