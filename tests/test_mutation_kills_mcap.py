@@ -824,3 +824,50 @@ def test_metadata_named_before_the_clock_record_is_just_metadata(tmp_path) -> No
         w.finish()
     scan = scan_mcap(tmp_path / "m.mcap")
     assert scan.complete and scan.problems == [] and scan.clock_offset_ns == 0
+
+
+def _after_header(data: bytes) -> int:
+    """Where the record after the file's Header record starts."""
+    (length,) = struct.unpack_from("<Q", data, 8 + 1)
+    return 8 + 9 + length
+
+
+def test_records_of_unknown_opcodes_are_skipped(tmp_path) -> None:
+    """A reserved (0x00) or private (0x80) opcode is not a record the scanner knows: the
+    specification says skip it, and what follows is read as before."""
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", "")
+    reference = scan_mcap(tmp_path / "f.mcap")
+    at = _after_header(data)
+    extra = other(0x00, b"\x01" * 12) + other(0x80, b"\x02" * 40)
+    (tmp_path / "g.mcap").write_bytes(data[:at] + extra + data[at:])
+    scan = scan_mcap(tmp_path / "g.mcap")
+    assert scan.complete and scan.problems == []
+    assert scan.channels == reference.channels and _same_messages(scan, reference)
+
+
+def test_a_chunk_whose_records_are_cut_inside_is_named_not_raised(tmp_path) -> None:
+    """Its CRC field 0 (unchecked), a Channel record inside it claiming more bytes than
+    the chunk holds: the record walk fails, and the scan says so."""
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = bytearray(_stock_file(tmp_path / "f.mcap", ""))
+    chunk = _after_header(bytes(data))
+    assert data[chunk] == 0x06
+    data[chunk + 9 + 24 : chunk + 9 + 28] = b"\x00" * 4  # uncompressed_crc: unchecked
+    channel = data.index(b"\x02\x00\x00\x00/a") - (1 + 8 + 2 + 2)
+    assert data[channel] == 0x04
+    data[channel + 1 : channel + 9] = struct.pack("<Q", 10**6)
+    (tmp_path / "g.mcap").write_bytes(bytes(data))
+    scan = scan_mcap(tmp_path / "g.mcap")
+    assert ProblemKind.CHUNK_RECORD_CUT in [p.kind for p in scan.problems]
+
+
+def test_a_file_that_is_not_mcap_has_no_readable_bytes(tmp_path) -> None:
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    (tmp_path / "x.mcap").write_bytes(b"PK\x03\x04" + b"\x00" * 60)
+    scan = scan_mcap(tmp_path / "x.mcap")
+    assert not scan.is_mcap and scan.readable_bytes == 0
