@@ -325,6 +325,30 @@ def test_an_empty_body_parses_and_a_well_formed_oversize_frame_does_not() -> Non
     assert codec.parse_frame(encoded) is None
 
 
+def test_cobs_round_trips_zero_free_runs_about_one_block_long() -> None:
+    for n in (252, 253, 254, 255, 508):
+        data = bytes((i % 255) + 1 for i in range(n))
+        assert codec.cobs_decode(codec.cobs_encode(data)) == data, n
+        assert codec.cobs_decode(codec.cobs_encode(data + b"\x00" + data)) == data + b"\x00" + data
+
+
+def test_frames_two_bytes_longer_than_the_longest_and_shorter_than_a_header_are_refused() -> None:
+    for size in (codec.FRAME_MAX_PAYLOAD + 2, codec.FRAME_MAX_PAYLOAD + 3):
+        raw = bytes([codec.TLM_IMU]) + bytes(range(1, size - 2))
+        raw += struct.pack("<H", codec.crc16(raw))
+        assert len(raw) == size and codec.parse_frame(codec.cobs_encode(raw)) is None, size
+    for head in (bytes([codec.TLM_ACK]), bytes([codec.TLM_ACK, 1])):  # shorter than a header
+        raw = head + struct.pack("<H", codec.crc16(head))  # with a valid CRC
+        assert codec.parse_frame(codec.cobs_encode(raw)) is None, raw
+
+
+def test_a_hello_of_four_bytes_is_an_older_firmwares() -> None:
+    hello = codec.decode_hello(struct.pack("<HH", 7, codec.PROTO_VERSION + 1))
+    assert (hello.cmd_seq, hello.version, hello.n_chambers) == (7, codec.PROTO_VERSION + 1, 0)
+    with pytest.raises(ValueError, match="too short"):
+        codec.decode_hello(b"\x07\x00\x01")
+
+
 def test_empty_chunks_between_delimiters_are_skipped_not_the_end() -> None:
     parser = codec.FrameParser()
     frames = [codec.encode_frame(codec.TLM_IMU, seq, bytes(4)) for seq in (1, 2)]
