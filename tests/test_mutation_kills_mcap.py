@@ -871,3 +871,41 @@ def test_a_file_that_is_not_mcap_has_no_readable_bytes(tmp_path) -> None:
     (tmp_path / "x.mcap").write_bytes(b"PK\x03\x04" + b"\x00" * 60)
     scan = scan_mcap(tmp_path / "x.mcap")
     assert not scan.is_mcap and scan.readable_bytes == 0
+
+
+def _message_index_offsets(data: bytes) -> list[int]:
+    """File positions of the offset fields of the longest Message Index record."""
+    pos, best = 8, []
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == 0x07:
+            body = pos + 9
+            (size,) = struct.unpack_from("<I", data, body + 2)  # after the channel id
+            fields = [body + 2 + 4 + 16 * k + 8 for k in range(size // 16)]
+            best = max(best, fields, key=len)
+        pos += 9 + length
+    return best
+
+
+def test_a_damaged_message_index_is_not_trusted(tmp_path) -> None:
+    """An index offset moved inside a record, onto another message, past its chunk or to
+    the chunk's end: the chunk is read without it, to the same messages."""
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    _ours(tmp_path / "s.mcap")
+    data = (tmp_path / "s.mcap").read_bytes()
+    reference = scan_mcap(tmp_path / "s.mcap")
+    fields = _message_index_offsets(data)
+    assert len(fields) >= 3
+    first, second = (struct.unpack_from("<Q", data, f)[0] for f in fields[:2])
+    for name, at, value in (
+        ("inside a record", fields[1], second + 1),
+        ("onto the message before", fields[1], first),
+        ("past its chunk", fields[-1], 1 << 40),
+        ("at one byte before the next", fields[1], second - 1),
+    ):
+        damaged = bytearray(data)
+        struct.pack_into("<Q", damaged, at, value)
+        (tmp_path / "d.mcap").write_bytes(bytes(damaged))
+        scan = scan_mcap(tmp_path / "d.mcap")
+        assert scan.complete and _same_messages(scan, reference), name
