@@ -909,3 +909,56 @@ def test_a_damaged_message_index_is_not_trusted(tmp_path) -> None:
         (tmp_path / "d.mcap").write_bytes(bytes(damaged))
         scan = scan_mcap(tmp_path / "d.mcap")
         assert scan.complete and _same_messages(scan, reference), name
+
+
+def _hand_file(path, inner: list[bytes], listed: list[int]) -> None:
+    """A file of one uncompressed, unchecked chunk holding the records `inner`, whose
+    Message Index lists the ones at the positions `listed` (indexes into `inner`)."""
+    starts, pos = [], 0
+    for r in inner:
+        starts.append(pos)
+        pos += len(r)
+    records = b"".join(inner)
+    index = b"".join(struct.pack("<QQ", 100 + i, starts[i]) for i in listed)
+    parts = [
+        rec.MAGIC,
+        rec.Header("", "hand").encode(),
+        rec.Channel(1, 0, "/a", "json", {}).encode(),
+        rec.Chunk(100, 200, len(records), 0, "", records).encode(),
+        rec.MessageIndex(1, index).encode(),
+        rec.DataEnd(0).encode(),
+        rec.Footer(0, 0, 0).encode(),
+        rec.MAGIC,
+    ]
+    path.write_bytes(b"".join(parts))
+
+
+def test_an_index_listing_a_record_that_is_no_message_is_not_trusted(tmp_path) -> None:
+    """An odd writer's index that lists a Channel (opcode below Message's) or a Metadata
+    record (above it) inside the chunk: only the Messages are messages."""
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    messages = [message(1, i, 100 + i, b"{}" * (i + 1)) for i in range(3)]
+    for odd in (
+        rec.Channel(2, 0, "/b", "json", {"x": "y" * 20}).encode(),
+        rec.Metadata("inside", {"k": "v" * 20}).encode(),
+    ):
+        inner = [messages[0], odd, messages[1], messages[2]]
+        _hand_file(tmp_path / "ok.mcap", inner, [0, 2, 3])
+        _hand_file(tmp_path / "odd.mcap", inner, [0, 1, 2, 3])
+        reference, scan = scan_mcap(tmp_path / "ok.mcap"), scan_mcap(tmp_path / "odd.mcap")
+        assert reference.complete and reference.problems == []
+        assert [len(m) for m in reference.messages.values()] == [3]
+        assert scan.complete and _same_messages(scan, reference), odd[0]
+
+
+def test_an_indexed_message_shorter_than_its_fields_is_damage(tmp_path) -> None:
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    short = struct.pack("<BQ", MESSAGE, HEAD - 10) + b"\x01" * (HEAD - 10)
+    inner = [message(1, 0, 100, b"ab"), short, message(1, 2, 102, b"cd")]
+    _hand_file(tmp_path / "s.mcap", inner, [0, 1, 2])
+    scan = scan_mcap(tmp_path / "s.mcap")
+    assert ProblemKind.CHUNK_RECORD_CUT in [p.kind for p in scan.problems]
+    assert sum(len(m) for m in scan.messages.values()) == 0
