@@ -349,6 +349,17 @@ def test_a_hello_of_four_bytes_is_an_older_firmwares() -> None:
         codec.decode_hello(b"\x07\x00\x01")
 
 
+def test_a_hello_reads_its_name_alone_and_a_short_current_one_reads_nothing_more() -> None:
+    head = struct.pack("<HHBBHHHHQB", 4, codec.PROTO_VERSION, 7, 3, 1000, 5000, 50, 2000, 123, 5)
+    assert codec.decode_hello(head + b"1.0.0" + b"tail").firmware == "1.0.0"
+    nameless = head[:-1] + b"\x00"  # exactly the fixed fields, an empty name
+    h = codec.decode_hello(nameless)
+    assert (h.n_chambers, h.max_heartbeat_ms, h.firmware) == (7, 2000, "")
+    assert codec.decode_hello(head[:10]) == codec.Hello(
+        4, codec.PROTO_VERSION, 0, 0, 0, 0, 0, 0, 0, ""
+    )
+
+
 def test_empty_chunks_between_delimiters_are_skipped_not_the_end() -> None:
     parser = codec.FrameParser()
     frames = [codec.encode_frame(codec.TLM_IMU, seq, bytes(4)) for seq in (1, 2)]
