@@ -360,6 +360,19 @@ def test_a_hello_reads_its_name_alone_and_a_short_current_one_reads_nothing_more
     )
 
 
+def test_a_noise_run_keeps_one_frames_tail_and_is_counted_per_four_frames_more() -> None:
+    """Past four frames' worth without a delimiter the run is counted and cut to its last
+    FRAME_MAX_PAYLOAD + 2 bytes, so the next count comes 4 x 64 - 66 + 1 bytes later."""
+    parser = codec.FrameParser()
+    kept = codec.FRAME_MAX_PAYLOAD + 2
+    limit = 4 * codec.FRAME_MAX_PAYLOAD
+    assert parser.feed(b"\x01" * 300) == [] and parser.bad_frames == 1
+    assert parser.feed(b"\x01" * (limit - kept)) == [] and parser.bad_frames == 1
+    assert parser.feed(b"\x01") == [] and parser.bad_frames == 2
+    good = codec.encode_frame(codec.TLM_IMU, 5, bytes(8))
+    assert [f.seq for f in parser.feed(b"\x00" + good)] == [5] and parser.bad_frames == 3
+
+
 def test_empty_chunks_between_delimiters_are_skipped_not_the_end() -> None:
     parser = codec.FrameParser()
     frames = [codec.encode_frame(codec.TLM_IMU, seq, bytes(4)) for seq in (1, 2)]
