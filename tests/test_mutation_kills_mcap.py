@@ -962,3 +962,31 @@ def test_an_indexed_message_shorter_than_its_fields_is_damage(tmp_path) -> None:
     scan = scan_mcap(tmp_path / "s.mcap")
     assert ProblemKind.CHUNK_RECORD_CUT in [p.kind for p in scan.problems]
     assert sum(len(m) for m in scan.messages.values()) == 0
+
+
+def test_every_byte_is_hashed_when_the_walk_stops_early(tmp_path) -> None:
+    """Not an MCAP, or cut: the walk stops, the rest of the file is still hashed."""
+    import hashlib
+
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", "")
+    for name, blob in (("not mcap", b"PK\x03\x04" + data[4:]), ("cut", data[: len(data) // 2])):
+        (tmp_path / "x.mcap").write_bytes(blob)
+        assert scan_mcap(tmp_path / "x.mcap").sha256 == hashlib.sha256(blob).hexdigest(), name
+
+
+def test_an_unsupported_version_byte_is_shown_as_a_character_only_if_printable(tmp_path) -> None:
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", "")
+    for byte, shown in (
+        (0x20, "byte 0x20"),
+        (0x21, "!"),
+        (0x7E, "~"),
+        (0x7F, "byte 0x7f"),
+        (0x80, "byte 0x80"),
+    ):
+        (tmp_path / "v.mcap").write_bytes(data[:5] + bytes([byte]) + data[6:])
+        (problem,) = scan_mcap(tmp_path / "v.mcap").problems
+        assert f"MCAP version {shown} is not read" in problem.text, byte
