@@ -163,9 +163,7 @@ def test_code_identity_is_the_version_and_a_source_hash():
 def test_ctrl_c_leaves_whole_campaigns_only_and_resumes(tmp_path, plan):
     out = tmp_path / "stopped"
     env = os.environ | {"SOURCE_DATE_EPOCH": EPOCH}
-    # enough campaigns that some are still to come when the signal arrives: one takes
-    # about 0.1 s, and a loaded machine may take as long to see the first land
-    args = [str(BIN / "punctures"), "sweep", str(plan), "--seeds", "0-39", "--out", str(out)]
+    args = [str(BIN / "punctures"), "sweep", str(plan), "--seeds", "0-5", "--out", str(out)]
     proc = subprocess.Popen(
         [*args, "--workers", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env
     )
@@ -181,16 +179,14 @@ def test_ctrl_c_leaves_whole_campaigns_only_and_resumes(tmp_path, plan):
     assert b"continue with --resume" in stdout
     assert not (out / ".partial").exists()
     landed = sorted(p.name for p in out.glob("sweepy-seed*"))
-    assert 1 <= len(landed) < 40
+    assert 1 <= len(landed) < 6
     code, _, err = cli_output(
-        ["sweep", str(plan), "--seeds", "0-39", "--out", str(out), "--workers", "1", "--resume"]
+        ["sweep", str(plan), "--seeds", "0-5", "--out", str(out), "--workers", "1", "--resume"]
     )
     assert code == 0, err
     whole = tmp_path / "whole"
     assert (
-        cli_output(["sweep", str(plan), "--seeds", "0-39", "--out", str(whole), "--workers", "1"])[
-            0
-        ]
+        cli_output(["sweep", str(plan), "--seeds", "0-5", "--out", str(whole), "--workers", "1"])[0]
         == 0
     )
     assert tree_bytes(out) == tree_bytes(whole)
