@@ -990,3 +990,35 @@ def test_an_unsupported_version_byte_is_shown_as_a_character_only_if_printable(t
         (tmp_path / "v.mcap").write_bytes(data[:5] + bytes([byte]) + data[6:])
         (problem,) = scan_mcap(tmp_path / "v.mcap").problems
         assert f"MCAP version {shown} is not read" in problem.text, byte
+
+
+def test_a_start_that_is_not_the_magic_either_way_is_not_mcap(tmp_path) -> None:
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    data = _stock_file(tmp_path / "f.mcap", "")
+    for start in (
+        b"\x00" * 8,
+        b"\xff" * 8,
+        rec.MAGIC[:6] + b"\x00\x00",
+        rec.MAGIC[:6] + b"\xff\xff",
+    ):
+        (tmp_path / "x.mcap").write_bytes(start + data[8:])
+        assert [p.kind for p in scan_mcap(tmp_path / "x.mcap").problems] == [ProblemKind.NOT_MCAP]
+    for first in (b"\x00" * 5, b"\xff" * 5):  # the rest of the magic as it should be
+        (tmp_path / "x.mcap").write_bytes(first + data[5:])
+        assert [p.kind for p in scan_mcap(tmp_path / "x.mcap").problems] == [ProblemKind.NOT_MCAP]
+
+
+def test_a_loose_message_shorter_than_its_fields_is_malformed(tmp_path) -> None:
+    """Outside chunks (an unchunked writer), 21 bytes of fields refused, 22 accepted."""
+    from punctures.recorder.kinds import ProblemKind
+    from punctures.recorder.mcap_scan import scan_mcap
+
+    for length, bad in ((HEAD - 10, True), (HEAD - 9, False)):
+        loose = struct.pack("<BQ", MESSAGE, length) + b"\x01" * length
+        parts = [rec.MAGIC, rec.Header("", "hand").encode(), loose]
+        parts += [rec.DataEnd(0).encode(), rec.Footer(0, 0, 0).encode(), rec.MAGIC]
+        (tmp_path / "l.mcap").write_bytes(b"".join(parts))
+        kinds = [p.kind for p in scan_mcap(tmp_path / "l.mcap").problems]
+        assert (ProblemKind.MALFORMED_RECORD in kinds) == bad, length
