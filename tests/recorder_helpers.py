@@ -9,7 +9,9 @@ import shutil
 import struct
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -135,3 +137,23 @@ def crc_only_damage(data: bytes, fraction: float, patch: bytes) -> int:
         if out != original:
             return at
     raise AssertionError("no decodable damage found in the chunk")
+
+
+def write_two_episode_session(path: Path, tamper: Callable[[Any], Any] | None = None) -> None:
+    """A two-episode session of this toolkit's writer on the simulated rig (seed 1):
+    Schema and Channel records at the top level, chunks of Messages each followed by
+    their Message Indexes. `tamper` changes the second episode's stream before writing."""
+    from punctures.recorder.plans import parse_plan
+    from punctures.recorder.rig import EpisodeRequest
+    from punctures.recorder.session import SessionInfo, SessionWriter
+    from punctures.recorder.sim import SimulatedRig
+
+    plan = parse_plan({"name": "t", "blocks": [{"chambers": [1, 2], "repetitions": 1}]})
+    rig = SimulatedRig(seed=1)
+    eps = plan.episodes()
+    info = SessionInfo("t", "id", plan.sha256(), plan.to_yaml(), 1, 0, 2, 1, "sim", False, "test")
+    w = SessionWriter(path, info, rig.describe(), with_pressure=False, with_force=False)
+    streams = rig.run_many([EpisodeRequest(e.protocol, e.chamber, e.condition) for e in eps])
+    for ep, stream in zip(eps, streams, strict=True):
+        w.write_episode(tamper(stream) if tamper and ep.episode_id == 1 else stream, ep)
+    w.close()

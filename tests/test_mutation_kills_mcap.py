@@ -12,6 +12,7 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
+from recorder_helpers import write_two_episode_session
 
 from punctures.recorder import mcap_chunks as ch
 from punctures.recorder import mcap_records as rec
@@ -162,13 +163,16 @@ def test_messages_are_grouped_by_a_two_byte_channel_id() -> None:
     assert ch.group_messages(buf, np.zeros(0, np.int64), np.zeros(0, np.int64)) == {}
 
 
-def test_messages_of_several_sizes_keep_each_payload() -> None:
-    parts = [message(7, 1, 5, b"x"), message(7, 2, 6, b"yyyy"), message(7, 3, 7, b"")]
+@pytest.mark.parametrize("sizes", [(b"x", b"yyyy", b""), (b"wxyz", b"a", b"bc")])
+def test_messages_of_several_sizes_keep_each_payload(sizes: tuple[bytes, ...]) -> None:
+    """Rising and falling: with the first message the longest, one size for all would
+    read into the next."""
+    parts = [message(7, i + 1, i + 5, data) for i, data in enumerate(sizes)]
     buf = b"".join(parts)
     starts, lens = offsets_of(parts)
     got = ch.group_messages(buf, np.array(starts), np.array(lens))[7]
-    assert got.payloads == [b"x", b"yyyy", b""]
-    assert got.payload(1) == b"yyyy"
+    assert got.payloads == list(sizes)
+    assert got.payload(1) == sizes[1]
     assert got.sequence.tolist() == [1, 2, 3] and got.log_time.tolist() == [5, 6, 7]
 
 
@@ -226,15 +230,6 @@ def test_a_first_message_whose_length_runs_past_the_buffer_is_not_a_chain() -> N
     """No candidate fits at all: None, not an error."""
     beyond = struct.pack("<BQ", MESSAGE, 10**6) + b"\x00" * 40
     assert ch.chain_positions(_arr(beyond)) is None
-
-
-def test_messages_of_falling_sizes_keep_each_payload() -> None:
-    """The first message the longest: one size for all would read into the next."""
-    parts = [message(7, 1, 5, b"wxyz"), message(7, 2, 6, b"a"), message(7, 3, 7, b"bc")]
-    buf = b"".join(parts)
-    starts, lens = offsets_of(parts)
-    got = ch.group_messages(buf, np.array(starts), np.array(lens))[7]
-    assert got.payloads == [b"wxyz", b"a", b"bc"]
 
 
 def test_a_chain_of_messages_without_payloads_is_found_by_the_fast_path() -> None:
@@ -749,25 +744,6 @@ def test_a_message_index_listing_a_message_twice_is_not_trusted(tmp_path) -> Non
 # -- which path a scan takes: the fallbacks give the same messages, slower ---------------
 
 
-def _ours(path) -> None:
-    """A two-episode session of this toolkit's writer: Schema and Channel records at the
-    top level, every chunk only Messages, each chunk followed by its Message Indexes."""
-    from punctures.recorder.plans import parse_plan
-    from punctures.recorder.rig import EpisodeRequest
-    from punctures.recorder.session import SessionInfo, SessionWriter
-    from punctures.recorder.sim import SimulatedRig
-
-    plan = parse_plan({"name": "t", "blocks": [{"chambers": [1, 2], "repetitions": 1}]})
-    rig = SimulatedRig(seed=1)
-    eps = plan.episodes()
-    info = SessionInfo("t", "id", plan.sha256(), plan.to_yaml(), 1, 0, 2, 1, "sim", False, "test")
-    w = SessionWriter(path, info, rig.describe(), with_pressure=False, with_force=False)
-    streams = rig.run_many([EpisodeRequest(e.protocol, e.chamber, e.condition) for e in eps])
-    for ep, stream in zip(eps, streams, strict=True):
-        w.write_episode(stream, ep)
-    w.close()
-
-
 def _refuse(*args: object, **kwargs: object) -> None:
     raise AssertionError("a slower path was taken")
 
@@ -784,7 +760,7 @@ def _same_messages(a, b) -> bool:
 def test_our_recordings_are_read_through_their_message_indexes_alone(tmp_path, monkeypatch) -> None:
     from punctures.recorder import mcap_scan as scanner
 
-    _ours(tmp_path / "s.mcap")
+    write_two_episode_session(tmp_path / "s.mcap")
     reference = scanner.scan_mcap(tmp_path / "s.mcap")
     for name in ("chain_positions", "walk_records"):
         monkeypatch.setattr(scanner, name, _refuse)
@@ -892,7 +868,7 @@ def test_a_damaged_message_index_is_not_trusted(tmp_path) -> None:
     the chunk's end: the chunk is read without it, to the same messages."""
     from punctures.recorder.mcap_scan import scan_mcap
 
-    _ours(tmp_path / "s.mcap")
+    write_two_episode_session(tmp_path / "s.mcap")
     data = (tmp_path / "s.mcap").read_bytes()
     reference = scan_mcap(tmp_path / "s.mcap")
     fields = _message_index_offsets(data)

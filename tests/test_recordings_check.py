@@ -8,25 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from recorder_helpers import chunk_spans, crc_only_damage, inside_a_chunk, run_cli
+from recorder_helpers import (
+    chunk_spans,
+    crc_only_damage,
+    inside_a_chunk,
+    run_cli,
+    write_two_episode_session,
+)
 
-from punctures.recorder.plans import parse_plan
-from punctures.recorder.rig import EpisodeRequest
-from punctures.recorder.session import SessionInfo, SessionWriter
-from punctures.recorder.sim import SimulatedRig
 from punctures.recorder.streams import EpisodeStream, ImuSamples
-
-
-def _write(path: Path, tamper) -> None:
-    plan = parse_plan({"name": "t", "blocks": [{"chambers": [1, 2], "repetitions": 1}]})
-    rig = SimulatedRig(seed=1)
-    eps = plan.episodes()
-    info = SessionInfo("t", "id", plan.sha256(), plan.to_yaml(), 1, 0, 2, 1, "sim", False, "test")
-    w = SessionWriter(path, info, rig.describe(), with_pressure=False, with_force=False)
-    streams = rig.run_many([EpisodeRequest(e.protocol, e.chamber, e.condition) for e in eps])
-    for ep, stream in zip(eps, streams, strict=True):
-        w.write_episode(tamper(stream) if ep.episode_id == 1 else stream, ep)
-    w.close()
 
 
 def _drop(stream: EpisodeStream, keep: np.ndarray) -> EpisodeStream:
@@ -43,7 +33,7 @@ def _drop(stream: EpisodeStream, keep: np.ndarray) -> EpisodeStream:
 
 
 def test_clean_file_is_ok(tmp_path, capsys) -> None:
-    _write(tmp_path / "s.mcap", lambda s: s)
+    write_two_episode_session(tmp_path / "s.mcap", lambda s: s)
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap")], capsys)
     assert code == 0 and "2 complete, 0 incomplete" in out and "ok: nothing damaged" in out
 
@@ -54,7 +44,7 @@ def test_dropped_samples_and_gaps(tmp_path, capsys) -> None:
         keep[100:103] = False
         return _drop(s, keep)
 
-    _write(tmp_path / "s.mcap", tamper)
+    write_two_episode_session(tmp_path / "s.mcap", tamper)
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap"), "--json"], capsys)
     report = json.loads(out)
     assert code == 1
@@ -68,7 +58,7 @@ def test_duplicated_samples(tmp_path, capsys) -> None:
         idx = np.arange(len(s.imu))
         return _drop(s, np.concatenate([idx[:50], idx[49:50], idx[50:-1]]))
 
-    _write(tmp_path / "s.mcap", tamper)
+    write_two_episode_session(tmp_path / "s.mcap", tamper)
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap")], capsys)
     assert code == 1 and "duplicated or out of order" in out
 
@@ -84,7 +74,7 @@ def test_not_an_mcap_and_missing_path(tmp_path, capsys) -> None:
 
 def test_bit_flip_in_a_chunk_is_damage(tmp_path, capsys) -> None:
     path = tmp_path / "s.mcap"
-    _write(path, lambda s: s)
+    write_two_episode_session(path, lambda s: s)
     data = bytearray(path.read_bytes())
     data[inside_a_chunk(data, 0.5)] ^= 0xFF
     path.write_bytes(bytes(data))
@@ -98,7 +88,7 @@ def test_sequence_jump_between_episodes_is_not_a_drop(tmp_path, capsys) -> None:
         imu = dataclasses.replace(s.imu, seq=s.imu.seq + 1000)
         return dataclasses.replace(s, imu=imu)
 
-    _write(tmp_path / "s.mcap", tamper)
+    write_two_episode_session(tmp_path / "s.mcap", tamper)
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap"), "--json"], capsys)
     assert code == 0, out
     assert json.loads(out)["files"][0]["channels"]["/imu"]["dropped"] == 0
@@ -107,7 +97,9 @@ def test_sequence_jump_between_episodes_is_not_a_drop(tmp_path, capsys) -> None:
 def test_flagged_episode_is_reported(tmp_path, capsys) -> None:
     quality = {"bad_frames": 2, "lost_frames": 2, "imu_dropped": 2, "flagged": True}
 
-    _write(tmp_path / "s.mcap", lambda s: dataclasses.replace(s, quality=quality))
+    write_two_episode_session(
+        tmp_path / "s.mcap", lambda s: dataclasses.replace(s, quality=quality)
+    )
     code, out, _ = run_cli(["recordings", "check", str(tmp_path / "s.mcap"), "--json"], capsys)
     f = json.loads(out)["files"][0]
     assert code == 1 and f["episodes_flagged"] == {
@@ -140,7 +132,7 @@ def _variants(tmp_path: Path) -> dict[str, Path]:
     """One recording cut three ways: inside its last chunk (truncated), just after it
     (cut at a record boundary), and just after it with that chunk's data damaged."""
     whole = tmp_path / "whole.mcap"
-    _write(whole, lambda s: s)
+    write_two_episode_session(whole, lambda s: s)
     data = whole.read_bytes()
     start, end = chunk_spans(data)[-1]
     flipped = bytearray(data[:end])
