@@ -21,10 +21,12 @@ QUIET = Protocol(name="quiet", baseline_ms=1500.0, tail_ms=0.0)
 def test_intact_chamber_holds_its_pressure(raw_physics):
     raw, phys = raw_physics(SEVERITY, [3, 3], [Condition(), Condition()])
     p = raw.pressure_pa[:, :, 2] * 1e-3  # kPa, chamber 3, one value per 1 ms step
-    inflated_ms = int(SEVERITY.baseline_ms + SEVERITY.inflate_ms + 20)  # pulse over, valve seated
+    # pulse over, valve seated, line and cavity equal through the channel (a few ms)
+    inflated_ms = int(SEVERITY.baseline_ms + SEVERITY.inflate_ms + 60)
     deflate_ms = int(SEVERITY.commands[1].start_ms)
     hold = p[:, inflated_ms:deflate_ms]
-    # With no hole the only flows are through closed valves, which are exactly zero:
+    # With no hole the only flows are through closed valves, which are exactly zero, and
+    # the channel, which has stopped:
     # the held pressure may not move by more than rounding (1e-9 kPa).
     assert np.ptp(hold, axis=1).max() < 1e-9
     assert np.all(hold[:, 0] > phys.p0_gauge_pa[:, 2] * 1e-3 + 2.0)  # the pulse did inflate it

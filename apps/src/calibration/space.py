@@ -52,6 +52,11 @@ VARIATION = "variation"
 PHYSICAL: dict[str, str] = {
     "pneumatics.chamber_volume_ml": "the pressure step of a 20 ms pulse's air mass",
     "pneumatics.chamber_compliance_ml_per_kpa": "the pressure step of a pulse (ballooning)",
+    "pneumatics.channel_diameter_mm": (
+        "how slowly a pulse's air reaches the cavity through the internal channel, the "
+        "more so the further the chamber is from the base"
+    ),
+    "pneumatics.line_volume_ml": "how much of a pulse's air waits in the line for the channel",
     "pneumatics.puncture_cd": "how fast a pulse's air leaves through the hole",
     "pneumatics.valve_close_delay_ms": "how long a 20 ms command holds the valve open",
     "pneumatics.valve_time_constant_ms": "how sharply a valve opens and closes",
@@ -94,6 +99,7 @@ _NOT_EXERCISED: dict[str, str] = {
     "gas.temperature_k": "the lab air's temperature only scales R T, as the volumes do",
     "pneumatics.pump_stroke_hz": "a frequency; the pulsation's magnitude is fitted",
     "mechanics.segment_length_mm": "the geometry, which the stiffness and moment absorb",
+    "pneumatics.channel_lead_mm": "the channels' common length, which their bore absorbs",
     "mechanics.segment_width_mm": "the geometry, which the stiffness and moment absorb",
     "mechanics.contact_stiffness_n_per_m": "Dataset 1 has no tip contact",
     "mechanics.contact_damping_ns_per_m": "Dataset 1 has no tip contact",

@@ -28,10 +28,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from punctures.recorder.sim.chamber_gas import chamber_step
 from punctures.recorder.sim.engine import Integrator
 from punctures.recorder.sim.mechanics import absolute_angles, mass_matrix, tip_x
 from punctures.recorder.sim.physics import RigUnit
-from punctures.recorder.sim.pneumatics import circle_area_m2, pump_mass_flow
+from punctures.recorder.sim.pneumatics import (
+    channel_lengths_m,
+    circle_area_m2,
+    line_share,
+    pump_mass_flow,
+)
 from punctures.validate import check_range
 
 HISTORY_STEPS = 64  # valve command history kept for the dead times (64 ms at 1 ms)
@@ -120,6 +126,7 @@ class ClosedLoopActuator:
         self.omega = np.zeros((1, k))
         self.theta_prev, self.omega_prev = self.theta.copy(), self.omega.copy()
         self.pabs = gauge + self.gas.p_atm
+        self.line = self.pabs.copy()  # each chamber's line, on the valves' side of its channel
         self.supply = np.full(1, 0.95e3 * self.pn.pump_stall_kpa + self.gas.p_atm)
         # Valves as one (2K,) row: the K inlets, then the K exhausts.
         self.opening = np.zeros(2 * k)
@@ -179,7 +186,7 @@ class ClosedLoopActuator:
         p_atm = gas.p_atm
         theta, omega = self.theta[0], self.omega[0]
         theta_prev, omega_prev = self.theta_prev[0], self.omega_prev[0]
-        pabs, supply = self.pabs[0], float(self.supply[0])
+        pabs, line, supply = self.pabs[0].copy(), self.line[0].copy(), float(self.supply[0])
         # BDF2's linear part at the current state (module docstring).
         k_ref = stiffness * (1 + me.pressure_stiffening_per_kpa * (pabs - p_atm) * 1e-3)
         mass = mass_matrix(geo, theta[None])[0]
@@ -194,9 +201,13 @@ class ClosedLoopActuator:
         wall = float(self.wall[0])
         lag = dt / (pn.valve_time_constant_ms * 1e-3)
         gain_s = dt * rt / (pn.manifold_volume_ml * 1e-6)
-        orifice = self.integ.orifice
+        orifice = self.integ.orifice.constants()
+        share = line_share(pn)
+        cavity_m3 = unit.volume_m3 * (1.0 - share)
+        line_capacity = unit.volume_m3 * share / rt
+        channel_m = channel_lengths_m(geo.length, pn.channel_lead_mm)
+        channel_d, viscosity = pn.channel_diameter_mm * 1e-3, gas.viscosity_pa_s
         cda = np.concatenate([unit.inlet_cda_m2, unit.exhaust_cda_m2, self.leak_cda[0]])
-        p_dn_atm = np.full(2 * k, p_atm)
         d_on, d_off, slower_opening = self.d_on, self.d_off, self.slower_opening
         cols = np.arange(2 * k)
         noise = ps.noise_kpa * self.rng.standard_normal((n_steps // sensor_steps + 1, k))
@@ -235,16 +246,31 @@ class ClosedLoopActuator:
             drive = np.where(slower_opening, late_on & late_off, late_on | late_off)
             opening = opening + lag * (drive - opening)
             opening[opening < 1e-6] = 0.0
-            # gas: inlets from the manifold, exhausts and holes to the atmosphere
-            p_up = np.concatenate([np.full(k, supply), pabs, pabs])
-            p_dn = np.concatenate([pabs, p_dn_atm])
-            flow = orifice.mass_flow(p_up, p_dn, cda * np.concatenate([opening, np.ones(k)]))
-            m_in = flow[:k]
-            capacity = unit.volume_m3 + unit.compliance_m3_per_pa * (2 * pabs - p_atm)
-            supply = supply + gain_s * (
-                float(pump_mass_flow(np.asarray(supply), pn, gas)) - m_in.sum()
-            )
-            pabs = pabs + dt * rt * (m_in - flow[k : 2 * k] - flow[2 * k :]) / capacity
+            # gas: each chamber's line (its valves) through its channel to its cavity
+            # (a hole), the inlets fed from the one manifold (chamber_gas.py)
+            capacity = (cavity_m3 + unit.compliance_m3_per_pa * (2 * pabs - p_atm)) / rt
+            valve_cda = cda[: 2 * k] * opening
+            m_in = 0.0
+            for j in range(k):
+                pabs[j], line[j], m_j = chamber_step(
+                    pabs[j],
+                    line[j],
+                    supply,
+                    valve_cda[j],
+                    valve_cda[k + j],
+                    cda[2 * k + j],
+                    p_atm,
+                    capacity[j],
+                    line_capacity[j],
+                    channel_m[j],
+                    channel_d,
+                    viscosity,
+                    rt,
+                    dt,
+                    orifice,
+                )
+                m_in += m_j
+            supply = supply + gain_s * (float(pump_mass_flow(np.asarray(supply), pn, gas)) - m_in)
             gauge = pabs - p_atm
 
             # bending: as engine.Integrator.run, for one actuator
@@ -273,7 +299,7 @@ class ClosedLoopActuator:
             self.step += 1
         self.theta, self.omega = theta[None], omega[None]
         self.theta_prev, self.omega_prev = theta_prev[None], omega_prev[None]
-        self.pabs, self.supply = pabs[None], np.array([supply])
+        self.pabs, self.line, self.supply = pabs[None], line[None], np.array([supply])
         self.opening = opening
         return out
 

@@ -1,11 +1,13 @@
 """Time integration of a batch of episodes: pneumatics, bending, contact, sensors.
 
-State per episode: seven chamber pressures, the supply manifold's pressure, the opening
-of the tested chamber's two valves, and the chain's joint angles and rates. One step:
+State per episode: seven chamber pressures and the pressures in their seven lines, the
+supply manifold's pressure, the opening of the tested chamber's two valves, and the
+chain's joint angles and rates. One step:
 
 1. valves: each opening follows its delayed command with a first-order lag;
-2. gas: isothermal chambers of pressure-dependent volume,
-   dp/dt = R T (m_in - m_out - m_leak) / (V(p) + p dV/dp), explicit Euler;
+2. gas: each chamber a rigid line (where its valves sit) and an isothermal cavity of
+   pressure-dependent volume (where a puncture sits) joined by the actuator's internal
+   channel, d(p V)/dt = R T (sum of mass flows), linearly implicit (chamber_gas.py);
 3. bending: M theta'' + C theta' + K theta = G dp - dV_g/dtheta - J_x^T F_contact,
    BDF2 (implicit, second order) on the linear part (M, C, K at the episode's start),
    the rest (pressure stiffening, gravity, contact) explicit.
@@ -41,7 +43,7 @@ from punctures.recorder.sim.mechanics import (
 )
 from punctures.recorder.sim.params import SimParams
 from punctures.recorder.sim.physics import BatchPhysics
-from punctures.recorder.sim.pneumatics import Orifice
+from punctures.recorder.sim.pneumatics import Orifice, channel_lengths_m, line_share
 
 
 @dataclass(frozen=True)
@@ -207,7 +209,7 @@ class Integrator:
         steps_per_ms = round(1.0 / p.dt_ms)
         wall = self._wall(phys, nominal_kpa)
         state = self._initial_state(phys, wall)
-        gas = _GasStep.for_batch(p, phys, protocol)
+        gas = _GasStep.for_batch(p, phys, protocol, self.geo)
         bending = _BendingStep.for_batch(self.geo, p, phys, state, wall)
         steploop.integrate(
             np.array([self.dt, steps_per_ms, *gas.scalars(), *bending.scalars()]),
@@ -220,8 +222,10 @@ class Integrator:
             gas.inlet_cda_m2,
             gas.exhaust_cda_m2,
             gas.leak_cda_m2,
-            gas.volume_m3,
+            gas.cavity_volume_m3,
+            gas.line_volume_m3,
             gas.compliance_m3_per_pa,
+            gas.channel_length_m,
             gas.stroke_phase,
             bending.step_matrix,
             bending.k_ref,
@@ -322,7 +326,7 @@ class _GasStep:
     (`leak_cda_m2` above 0) leak.
     """
 
-    rt_dt: float  # R T dt, J/kg s
+    rt: float  # R T, J/kg
     manifold_gain: float  # R T dt / V_manifold
     lag: float  # the step over the plunger's time constant
     p_atm: float
@@ -330,6 +334,8 @@ class _GasStep:
     pump_stall_pa: float
     pulsation: float  # the pump's relative flow pulsation at its stroke frequency
     stroke_rad_s: float  # 2 pi times the stroke frequency
+    channel_diameter_m: float
+    viscosity_pa_s: float
     inlet: np.ndarray  # (P, 2) the protocol's (open, close) commands, s
     exhaust: np.ndarray  # (Q, 2)
     test: np.ndarray  # (B, G) the perturbed chambers' indices, the tested first; -1 pads
@@ -338,18 +344,23 @@ class _GasStep:
     inlet_cda_m2: np.ndarray  # (B, G)
     exhaust_cda_m2: np.ndarray  # (B, G)
     leak_cda_m2: np.ndarray  # (B, K)
-    volume_m3: np.ndarray  # (B, K)
-    compliance_m3_per_pa: np.ndarray  # (B, K)
+    cavity_volume_m3: np.ndarray  # (B, K) at 0 kPa gauge
+    line_volume_m3: np.ndarray  # (B, K) the valves' side of the channel, rigid
+    compliance_m3_per_pa: np.ndarray  # (B, K) the cavity's
+    channel_length_m: np.ndarray  # (K,)
     stroke_phase: np.ndarray  # (B,) the pump's strokes at the episode's start
 
     @classmethod
-    def for_batch(cls, params: SimParams, phys: BatchPhysics, protocol: Protocol) -> _GasStep:
+    def for_batch(
+        cls, params: SimParams, phys: BatchPhysics, protocol: Protocol, geo: ChainGeometry
+    ) -> _GasStep:
         gas, pn = params.gas, params.pneumatics
         dt = params.dt_ms * 1e-3
         rt = gas.r_specific * gas.temperature_k
         rho_atm = gas.p_atm / rt
+        share = line_share(pn)
         return cls(
-            rt_dt=dt * rt,
+            rt=rt,
             manifold_gain=dt * rt / (pn.manifold_volume_ml * 1e-6),
             lag=dt / (pn.valve_time_constant_ms * 1e-3),
             p_atm=gas.p_atm,
@@ -357,6 +368,8 @@ class _GasStep:
             pump_stall_pa=pn.pump_stall_kpa * 1e3,
             pulsation=params.variation.pump_pulsation,
             stroke_rad_s=2.0 * np.pi * pn.pump_stroke_hz,
+            channel_diameter_m=pn.channel_diameter_mm * 1e-3,
+            viscosity_pa_s=gas.viscosity_pa_s,
             inlet=_pulses_s(protocol, Valve.INLET),
             exhaust=_pulses_s(protocol, Valve.EXHAUST),
             test=np.ascontiguousarray(_with_group(phys.test_index, phys.group_index), np.int64),
@@ -367,14 +380,16 @@ class _GasStep:
             inlet_cda_m2=_contiguous(_with_group(phys.inlet_cda_m2, phys.group_inlet_cda_m2)),
             exhaust_cda_m2=_contiguous(_with_group(phys.exhaust_cda_m2, phys.group_exhaust_cda_m2)),
             leak_cda_m2=_contiguous(phys.puncture_cda_m2),
-            volume_m3=_contiguous(phys.volume_m3),
+            cavity_volume_m3=_contiguous(phys.volume_m3 * (1.0 - share)),
+            line_volume_m3=_contiguous(phys.volume_m3 * share),
             compliance_m3_per_pa=_contiguous(phys.compliance_m3_per_pa),
+            channel_length_m=_contiguous(channel_lengths_m(geo.length, pn.channel_lead_mm)),
             stroke_phase=_contiguous(phys.pump_phase_rad),
         )
 
     def scalars(self) -> tuple[float, ...]:
         return (
-            self.rt_dt,
+            self.rt,
             self.manifold_gain,
             self.lag,
             self.p_atm,
@@ -382,6 +397,8 @@ class _GasStep:
             self.pump_stall_pa,
             self.pulsation,
             self.stroke_rad_s,
+            self.channel_diameter_m,
+            self.viscosity_pa_s,
         )
 
 

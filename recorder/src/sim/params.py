@@ -94,12 +94,16 @@ class GasParams:
     # isentropic formula has an infinite slope at dp -> 0; Simscape and ISO 6358 use the
     # same regularisation, with ratios of 0.99-0.999.
     laminar_ratio: float = quantity(0.995, 0.99, 0.999, "", P, "ISO 6358 / Simscape use 0.99-0.999")
+    # Dynamic viscosity of air (Sutherland's law): the internal channels' friction.
+    viscosity_pa_s: float = quantity(
+        1.81e-5, 1.76e-5, 1.91e-5, "Pa s", P, "air at 10-40 °C (Sutherland's law)"
+    )
 
 
 @dataclass(frozen=True)
 class PneumaticParams:
-    # Chamber gas volume at 0 kPa gauge: ~3 mL cavity (estimate, a finger-sized cast
-    # chamber) plus 0.25 m of 3 mm ID tubing (paper III-B: 1.8 mL).
+    # Chamber gas volume at 0 kPa gauge, its line included: ~3 mL cavity (estimate, a
+    # finger-sized cast chamber) plus 0.25 m of 3 mm ID tubing (paper III-B: 1.8 mL).
     chamber_volume_ml: float = quantity(
         5.0,
         2.0,
@@ -107,6 +111,35 @@ class PneumaticParams:
         "mL",
         E,
         "finger-sized cast cavities of 1-10 mL plus 1-5 mL of supply tubing",
+    )
+    # The part of that volume on the valves' side of the actuator's internal channel: the
+    # tubing from the connector and the connector's bores, rigid. 0.25 m of 3 mm ID.
+    line_volume_ml: float = quantity(
+        1.8,
+        0.2,
+        2.0,
+        "mL",
+        E,
+        "0.1-0.3 m of 1.5-3 mm bore tubing and the connector's bores",
+    )
+    # The paper's actuator feeds each chamber through an internal air channel cast into
+    # it (section III-A): from the air inlet at the base, past the chambers below, to the
+    # chamber, so the channel of a chamber further from the base is longer.
+    channel_diameter_mm: float = quantity(
+        1.0,
+        0.5,
+        3.0,
+        "mm",
+        E,
+        "channels cast around 0.5-3 mm pins or printed cores in finger-sized actuators",
+    )
+    channel_lead_mm: float = quantity(
+        10.0,
+        0.0,
+        40.0,
+        "mm",
+        E,
+        "from the actuator's air inlet to its first chamber: a base cap of 0-40 mm",
     )
     # Volume added per kPa: silicone chambers balloon; 0.15 mL/kPa grows the chamber by
     # 60 % at 20 kPa (estimate for a thin-walled elastomer chamber).

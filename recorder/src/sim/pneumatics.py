@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from punctures.errors import InvalidInput
 from punctures.recorder.sim.params import GasParams, PneumaticParams
 
 
@@ -57,6 +58,27 @@ class Orifice:
         coeff = np.where(r <= self.critical_ratio, self._choked, self._subsonic * psi)
         coeff = np.where(r > self.laminar_ratio, self._laminar * (1.0 - r), coeff)
         return np.sign(p_a - p_b) * cda * p_up * coeff
+
+
+def channel_lengths_m(segment_length_m: np.ndarray, lead_mm: float) -> np.ndarray:
+    """Each chamber's internal channel (K,), m: from the air inlet at the base, past the
+    chambers below it, to the middle of its own."""
+    length = np.asarray(segment_length_m, dtype=np.float64)
+    return lead_mm * 1e-3 + np.cumsum(length) - length / 2.0
+
+
+def line_share(pneu: PneumaticParams) -> float:
+    """The share of each chamber's volume on the valves' side of its channel (its line);
+    the rest is the cavity. A line as large as the whole volume leaves no chamber."""
+    share = pneu.line_volume_ml / pneu.chamber_volume_ml
+    if not 0.0 <= share < 1.0:
+        raise InvalidInput(
+            "pneumatics.line_volume_ml",
+            f"{pneu.line_volume_ml:g} mL is not below the chamber's volume "
+            f"(chamber_volume_ml {pneu.chamber_volume_ml:g} mL, its line included): "
+            "give a smaller line or a larger chamber",
+        )
+    return share
 
 
 def pump_mass_flow(p_supply: np.ndarray, pneu: PneumaticParams, gas: GasParams) -> np.ndarray:

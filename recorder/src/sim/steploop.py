@@ -27,24 +27,7 @@ import math
 import numba
 import numpy as np
 
-
-@numba.njit(cache=True, error_model="numpy")
-def _mass_flow(
-    p_a: float, p_b: float, cda: float, orifice: np.ndarray
-) -> float:  # pragma: no cover - compiled
-    """`pneumatics.Orifice.mass_flow` for one orifice; `orifice` holds its constants."""
-    critical, choked, subsonic, e1, e2, laminar_ratio, laminar = orifice
-    p_up = max(p_a, p_b)
-    p_dn = min(p_a, p_b)
-    r = p_dn / p_up
-    if r > laminar_ratio:
-        coeff = laminar * (1.0 - r)
-    elif r <= critical:
-        coeff = choked
-    else:
-        coeff = subsonic * math.sqrt(max(r**e1 - r**e2, 0.0))
-    sign = 1.0 if p_a > p_b else (-1.0 if p_a < p_b else 0.0)
-    return sign * cda * p_up * coeff
+from punctures.recorder.sim.chamber_gas import chamber_step
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -109,8 +92,10 @@ def integrate(
     inlet_cda: np.ndarray,
     exhaust_cda: np.ndarray,
     leak_cda: np.ndarray,
-    volume: np.ndarray,
+    cavity_volume: np.ndarray,
+    line_volume: np.ndarray,
     compliance: np.ndarray,
+    channel_length: np.ndarray,
     stroke_phase: np.ndarray,
     step_matrix: np.ndarray,
     k_ref: np.ndarray,
@@ -142,11 +127,13 @@ def integrate(
     segment towards the base, y = z cross x, the bending axis; hanging straight at
     rest, z reads +1 g.
 
-    `scalars`: dt, steps per IMU sample, R T dt, the manifold's gain R T dt / V, the
+    `scalars`: dt, steps per IMU sample, R T, the manifold's gain R T dt / V, the
     valve lag, p_atm, the pump's free mass flow and stall pressure, its relative flow
-    pulsation and stroke frequency (rad/s), the stiffening per Pa, contact stiffness and
-    damping, gravity, the BDF2 factor 2 dt / 3. `leak_cda` (B, K) is 0 for an intact
-    chamber; `stroke_phase` (B,) is the pump's phase at each episode's start.
+    pulsation and stroke frequency (rad/s), the internal channels' diameter (m) and the
+    air's viscosity, the stiffening per Pa, contact stiffness and damping, gravity, the
+    BDF2 factor 2 dt / 3. `leak_cda` (B, K) is 0 for an intact chamber; each chamber's
+    volume is its cavity's and its line's (B, K, m^3), its channel `channel_length` (K,)
+    long; `stroke_phase` (B,) is the pump's phase at each episode's start.
 
     A condition's options (all 0 or the tip for a nominal one): `tip_force` (B, 4) a
     downward force on the tip, F0 + A sin(w t + psi), as (F0, A, w, psi); `wall_motion`
@@ -155,15 +142,18 @@ def integrate(
     """
     dt = scalars[0]
     steps_per_ms = int(scalars[1])
-    rt_dt, manifold_gain, lag, p_atm = scalars[2], scalars[3], scalars[4], scalars[5]
+    rt, manifold_gain, lag, p_atm = scalars[2], scalars[3], scalars[4], scalars[5]
     pump_free, stall_pa = scalars[6], scalars[7]
-    pulsation, stroke_rad_s, stiffening = scalars[8], scalars[9], scalars[10]
-    k_contact, c_contact, g, h = scalars[11], scalars[12], scalars[13], scalars[14]
+    pulsation, stroke_rad_s = scalars[8], scalars[9]
+    channel_diameter, viscosity = scalars[10], scalars[11]
+    stiffening = scalars[12]
+    k_contact, c_contact, g, h = scalars[13], scalars[14], scalars[15], scalars[16]
     n_batch = test.shape[0]
     _, n_steps, k = pressure.shape
     n_imu = tip_x.shape[1]
     pabs = np.empty(k)
-    net = np.empty(k)
+    line = np.empty(k)
+    valve_of = np.empty(k, np.int64)  # the group's valve pair driving each chamber, or -1
     theta = np.empty(k)
     omega = np.empty(k)
     alpha = np.empty(k)
@@ -189,11 +179,16 @@ def integrate(
             tip_force[b, 3],
         )
         wall_amp, wall_w, wall_psi = wall_motion[b, 0], wall_motion[b, 1], wall_motion[b, 2]
+        for j in range(k):
+            valve_of[j] = -1
         for v in range(n_group):
             open_in[v] = 0.0
             open_ex[v] = 0.0
+            if test[b, v] >= 0:
+                valve_of[test[b, v]] = v
         for j in range(k):
             pabs[j] = pabs0[b, j]
+            line[j] = pabs0[b, j]
             theta[j] = theta0[b, j]
             omega[j] = omega0[b, j]
             alpha[j] = 0.0
@@ -253,33 +248,39 @@ def integrate(
                     _commanded(t, dt, exhaust, exhaust_delay[b, v, 0], exhaust_delay[b, v, 1]),
                     lag,
                 )
-            # 2. gas: the inlets open at once share the one supply manifold
-            for j in range(k):
-                net[j] = 0.0
+            # 2. gas: each chamber's line, channel and cavity (chamber_gas.py); the
+            # inlets open at once share the one supply manifold
             m_in = 0.0
-            for v in range(n_group):
-                i_test = test[b, v]
-                if i_test < 0:
-                    continue
-                p_test = pabs[i_test]
-                if open_in[v] > 0.0:
-                    m_g = _mass_flow(supply, p_test, open_in[v] * inlet_cda[b, v], orifice)
-                    net[i_test] += m_g
-                    m_in += m_g
-                if open_ex[v] > 0.0:
-                    net[i_test] -= _mass_flow(
-                        p_test, p_atm, open_ex[v] * exhaust_cda[b, v], orifice
-                    )
             for j in range(k):
-                if leak_cda[b, j] > 0.0:
-                    net[j] -= _mass_flow(pabs[j], p_atm, leak_cda[b, j], orifice)
+                v = valve_of[j]
+                cda_in = open_in[v] * inlet_cda[b, v] if v >= 0 else 0.0
+                cda_ex = open_ex[v] * exhaust_cda[b, v] if v >= 0 else 0.0
+                leak = leak_cda[b, j]
+                if cda_in == 0.0 and cda_ex == 0.0 and leak == 0.0 and line[j] == pabs[j]:
+                    continue  # nothing flows
+                capacity = (cavity_volume[b, j] + compliance[b, j] * (2 * pabs[j] - p_atm)) / rt
+                pabs[j], line[j], m_g = chamber_step(
+                    pabs[j],
+                    line[j],
+                    supply,
+                    cda_in,
+                    cda_ex,
+                    leak,
+                    p_atm,
+                    capacity,
+                    line_volume[b, j] / rt,
+                    channel_length[j],
+                    channel_diameter,
+                    viscosity,
+                    rt,
+                    dt,
+                    orifice,
+                )
+                m_in += m_g
             load = (supply - p_atm) / stall_pa
             pump = pump_free * min(max(1.0 - load, 0.0), 1.0)
             pump *= 1.0 + pulsation * math.cos(stroke_rad_s * t + stroke_phase[b])
             supply = supply + manifold_gain * (pump - m_in)
-            for j in range(k):
-                capacity = volume[b, j] + compliance[b, j] * (2 * pabs[j] - p_atm)
-                pabs[j] = pabs[j] + rt_dt * net[j] / capacity
 
             # 3. bending under the new pressures
             depth = 0.0

@@ -13,8 +13,12 @@ params:
     r_specific: 287.05
     gamma: 1.4
     laminar_ratio: 0.995
+    viscosity_pa_s: 1.81e-05
   pneumatics:
     chamber_volume_ml: 5.0
+    line_volume_ml: 1.8
+    channel_diameter_mm: 1.0
+    channel_lead_mm: 10.0
     chamber_compliance_ml_per_kpa: 0.15
     valve_orifice_mm: 0.8
     valve_cd: 0.65
