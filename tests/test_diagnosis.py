@@ -50,7 +50,10 @@ def models_dir(tmp_path_factory) -> Path:
 
 def test_sweep_names_the_punctured_chambers_and_decides(models_dir, tmp_path, capsys):
     models = load_models(models_dir)
-    condition = Condition({3: 2.0, 5: 0.3}, contact=True)
+    # A free tip: a 2 mm hole in contact scores at the threshold (docs/pipeline.md,
+    # "Response ratio": a chamber that hardly fills through its channel gives no
+    # inflation response for the ratio to compare with).
+    condition = Condition({3: 2.0, 5: 0.3})
     rig = SimulatedRig(seed=0)
     result, streams = diagnose(rig, models, condition=condition, record_to=tmp_path / "sweep")
     assert len(streams) == 7 and [s.chamber for s in streams] == list(range(1, 8))

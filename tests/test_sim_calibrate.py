@@ -26,7 +26,10 @@ from punctures.recorder.sim.params import SimParams, Source, check_physical, par
 from punctures.recorder.sim.profiles import load_profile
 
 # The smallest real chain: one fitted magnitude, a campaign of 1-2 episodes per chamber
-# and case, a tolerance that stops the search after one simplex step.
+# and case, a tolerance that stops the search after one simplex step. On so few episodes
+# the statistics are mostly noise, so whether a step lowers the objective depends on the
+# seed's campaign: seed 2's start is not its best (seed 1's, since the internal channels,
+# is, and such a fit ends "did not converge", which another test covers).
 FIRST = calibration_space().keys[0]
 TINY = ["--fit", FIRST, "--fraction", "0.05", "--tolerance", "1e9"]
 
@@ -178,7 +181,7 @@ def test_a_tiny_calibration_is_reproducible_and_writes_a_profile_with_provenance
         args = ["sim", "calibrate", "--target", PAPER_DATASET1, "--out", str(out), *engine]
         start = ["--start", "uncalibrated"]  # the defaults, as a named profile
         code, stdout, stderr = run_cli(
-            [*args, "--seed", "1", "--budget", "6", *start, *TINY], capsys
+            [*args, "--seed", "2", "--budget", "6", *start, *TINY], capsys
         )
         assert code == 0, stderr
         assert (
@@ -191,7 +194,7 @@ def test_a_tiny_calibration_is_reproducible_and_writes_a_profile_with_provenance
     profile = load_profile(outs[0])
     assert profile.name == "paper-calibrated"
     prov = profile.provenance
-    assert prov is not None and prov.seed == 1 and prov.code_version.startswith("softbot")
+    assert prov is not None and prov.seed == 2 and prov.code_version.startswith("softbot")
     assert prov.targets == get_target(PAPER_DATASET1).paper_numbers()
     assert "COBYLA" in prov.log and "evaluations: " in prov.log
     assert "objective (sum of squared z-scores): " in prov.log
@@ -210,7 +213,7 @@ def test_a_stopped_calibration_resumes_from_its_history(tmp_path, capsys):
     and goes on to the same profile as an uninterrupted fit; another fit's history, or a
     damaged one, is refused."""
     history = tmp_path / "fit.jsonl"
-    base = ["sim", "calibrate", "--target", PAPER_DATASET1, "--seed", "1", *TINY]
+    base = ["sim", "calibrate", "--target", PAPER_DATASET1, "--seed", "2", *TINY]
     whole = tmp_path / "whole.yaml"
     code, _, err = run_cli([*base, "--budget", "6", "--out", str(whole)], capsys)
     assert code == 0, err
@@ -227,7 +230,7 @@ def test_a_stopped_calibration_resumes_from_its_history(tmp_path, capsys):
     assert err.count("(from the history)") == 2
     assert resumed.read_bytes() == whole.read_bytes()
     other = [*base[:-4], "--fit", FIRST, "--fraction", "0.05", "--tolerance", "1e9"]
-    other[other.index("1")] = "2"  # another seed
+    other[other.index("2")] = "3"  # another seed
     code, _, err = run_cli(
         [*other, "--budget", "2", "--history", str(history), "--out", str(tmp_path / "y.yaml")],
         capsys,

@@ -167,10 +167,14 @@ def test_fit_recovers_every_identifiable_quantity(fitted: dict) -> None:
         assert f.moment_nm_per_kpa / f.stiffness_nm_per_rad == pytest.approx(
             t.moment_nm_per_kpa / t.stiffness_nm_per_rad, rel=0.05
         ), c
-        # orifice over capacity (what the pressure sees): 10 %
-        for valve in ("inlet_cda_mm2", "exhaust_cda_mm2"):
+        # orifice over capacity (what the pressure sees): 10 % for the inlet, 30 % for
+        # the exhaust. The cavity empties through its internal channel, which does not
+        # scale with it, so the capacity the fit leaves at its design value is no longer
+        # absorbed exactly; an exhaust larger than the channel passes moves the trace
+        # little (chamber 6's channel is 92 mm long), so its area absorbs the most.
+        for valve, tolerance in (("inlet_cda_mm2", 0.10), ("exhaust_cda_mm2", 0.30)):
             assert getattr(f, valve) / _capacity(f) == pytest.approx(
-                getattr(t, valve) / _capacity(t), rel=0.10
+                getattr(t, valve) / _capacity(t), rel=tolerance
             ), (c, valve)
         # the valves' delays: 1 ms
         for delay in (

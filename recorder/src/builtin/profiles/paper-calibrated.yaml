@@ -14,15 +14,19 @@ params:
     r_specific: 287.05
     gamma: 1.4
     laminar_ratio: 0.995
+    viscosity_pa_s: 1.81e-05
   pneumatics:
-    chamber_volume_ml: 4.99227852774681
+    chamber_volume_ml: 8.26159922417167
+    line_volume_ml: 1.8
+    channel_diameter_mm: 1.0
+    channel_lead_mm: 10.0
     chamber_compliance_ml_per_kpa: 0.1491674032393665
     valve_orifice_mm: 0.8
     valve_cd: 0.65
     puncture_cd: 0.6383632213723409
     valve_open_delay_ms: 6.0
     valve_close_delay_ms: 4.012754111218853
-    valve_time_constant_ms: 1.5901727341657146
+    valve_time_constant_ms: 3.212968664495845
     pump_flow_lpm: 3.0
     pump_stall_kpa: 55.0
     pump_stroke_hz: 70.0
@@ -77,12 +81,12 @@ params:
     pressure_episode_std_kpa: 0.7273214098341265
     pressure_chamber_std_kpa: 0.21034010930591163
     supply_std_kpa: 6.578223167272106
-    pump_pulsation: 0.8731786305834405
+    pump_pulsation: 1.0
     temperature_episode_std_k: 0.235353631481985
     temperature_drift_k: 4.993140294066537
     temperature_period_s: 1800.0
     residual_tip_mm: 0.009988800783577136
-    puncture_area_cv: 0.09919759648864643
+    puncture_area_cv: 0.49999999999999994
     contact_preload_std_mm: 0.15
   dt_ms: 1.0
   inter_episode_s: 1.0
@@ -100,38 +104,40 @@ provenance:
     iforest precision: 0.83
     iforest recall: 1.0
   seed: 0
-  code_version: softbot-punctures 0.1.0 (git d8d3c70449a8)
+  code_version: softbot-punctures 0.1.0 (git 5d1c4f83bdb1)
   recordings: []
   log: "target: paper-dataset1 (the paper's published Dataset 1 statistics only)\n\
     optimiser: scipy.optimize.minimize(method='COBYLA') with bounds, on log parameters\n\
-    evaluations: 60 (budget 150); stopped: the best objective fell by 0.00 (< 1) over\
-    \ the last 25 evaluations\nobjective (sum of squared z-scores): 69.87 at the start,\
-    \ 58.35 at the end (evaluation 35)\ncampaign fraction: 1\none-class SVM setting\
-    \ (profiled out, the paper gives none): nu 0.002, gamma 0.35 x scale at the start,\
-    \ nu 0.002, gamma 0.35 x scale at the end\nstarted from: rig profile 'paper-calibrated'\
-    \ (paper-calibrated, sha256 a2c8ccbee8d62eaa98c700024e80c132d68e2944a2e4e73989eaaeb8db4d3428)\n\
+    evaluations: 65 (budget 150); stopped: the best objective fell by 0.00 (< 1) over\
+    \ the last 27 evaluations\nobjective (sum of squared z-scores): 169.82 at the\
+    \ start, 39.92 at the end (evaluation 38)\ncampaign fraction: 1\none-class SVM\
+    \ setting (profiled out, the paper gives none): nu 0.002, gamma 0.5 x scale at\
+    \ the start, nu 0.02, gamma 0.35 x scale at the end\nstarted from: rig profile\
+    \ 'paper-calibrated' (paper-calibrated, sha256 d379c14519ea650cb67d46550dd2ae2bbe78d17e82a9dbdda103c3af3cbbaeec)\n\
     fitted parameters (start -> fitted, physical range):\n  variation.valve_open_jitter_ms:\
-    \ 1.87 -> 1.855 [0, 3] ms\n  variation.valve_close_jitter_ms: 0.1649 -> 0.1635\
-    \ [0, 3] ms\n  variation.pressure_episode_std_kpa: 0.7301 -> 0.7273 [0, 3] kPa\n\
-    \  variation.pressure_chamber_std_kpa: 0.2477 -> 0.2103 [0, 2] kPa\n  variation.supply_std_kpa:\
-    \ 7.813 -> 6.578 [0, 8] kPa\n  variation.pump_pulsation: 0.8724 -> 0.8732 [0,\
-    \ 1]\n  variation.temperature_episode_std_k: 0.2352 -> 0.2354 [0, 2] K\n  variation.temperature_drift_k:\
-    \ 4.989 -> 4.993 [0, 5] K\n  variation.residual_tip_mm: 0.00998 -> 0.009989 [0,\
-    \ 0.2] mm\n  variation.puncture_area_cv: 0.09911 -> 0.0992 [0, 0.5]\n  pneumatics.chamber_volume_ml:\
-    \ 4.991 -> 4.992 [2, 15] mL\n  pneumatics.chamber_compliance_ml_per_kpa: 0.1491\
-    \ -> 0.1492 [0.01, 0.5] mL/kPa\n  pneumatics.puncture_cd: 0.6383 -> 0.6384 [0.3,\
-    \ 0.85]\n  pneumatics.valve_close_delay_ms: 4.011 -> 4.013 [1, 15] ms\n  pneumatics.valve_time_constant_ms:\
-    \ 1.59 -> 1.59 [0.3, 5] ms\n  pneumatics.manifold_volume_ml: 19.95 -> 19.96 [5,\
-    \ 100] mL\n  pneumatics.nominal_pressure_kpa: 11.42 -> 11.69 [5, 40] kPa\n  mechanics.bending_stiffness_nm_per_rad:\
-    \ 0.3626 -> 0.3628 [0.03, 1.5] N m/rad\n  mechanics.pressure_stiffening_per_kpa:\
-    \ 0.01241 -> 0.0124 [0, 0.05] 1/kPa\n  mechanics.moment_nm_per_kpa: 0.0004855\
-    \ -> 0.0004857 [0.0001, 0.002] N m/kPa\n  mechanics.damping_s: 0.005186 -> 0.005188\
-    \ [0.001, 0.03] s\n  mechanics.segment_mass_g: 3.955 -> 3.956 [1.5, 12] g\n  imu_noise.accel_noise_ug_per_rthz:\
-    \ 385.5 -> 385.6 [200, 1000] ug/√Hz\n  imu_noise.gyro_noise_dps_per_rthz: 0.005049\
+    \ 1.855 -> 1.855 [0, 3] ms\n  variation.valve_close_jitter_ms: 0.1635 -> 0.1635\
+    \ [0, 3] ms\n  variation.pressure_episode_std_kpa: 0.7273 -> 0.7273 [0, 3] kPa\n\
+    \  variation.pressure_chamber_std_kpa: 0.2103 -> 0.2103 [0, 2] kPa\n  variation.supply_std_kpa:\
+    \ 6.578 -> 6.578 [0, 8] kPa\n  variation.pump_pulsation: 0.8732 -> 1 [0, 1]\n\
+    \  variation.temperature_episode_std_k: 0.2354 -> 0.2354 [0, 2] K\n  variation.temperature_drift_k:\
+    \ 4.993 -> 4.993 [0, 5] K\n  variation.residual_tip_mm: 0.009989 -> 0.009989 [0,\
+    \ 0.2] mm\n  variation.puncture_area_cv: 0.0992 -> 0.5 [0, 0.5]\n  pneumatics.chamber_volume_ml:\
+    \ 4.992 -> 8.262 [2, 15] mL\n  pneumatics.chamber_compliance_ml_per_kpa: 0.1492\
+    \ -> 0.1492 [0.01, 0.5] mL/kPa\n  pneumatics.channel_diameter_mm: 1 -> 1 [0.5,\
+    \ 3] mm\n  pneumatics.line_volume_ml: 1.8 -> 1.8 [0.2, 2] mL\n  pneumatics.puncture_cd:\
+    \ 0.6384 -> 0.6384 [0.3, 0.85]\n  pneumatics.valve_close_delay_ms: 4.013 -> 4.013\
+    \ [1, 15] ms\n  pneumatics.valve_time_constant_ms: 1.59 -> 3.213 [0.3, 5] ms\n\
+    \  pneumatics.manifold_volume_ml: 19.96 -> 19.96 [5, 100] mL\n  pneumatics.nominal_pressure_kpa:\
+    \ 11.69 -> 11.69 [5, 40] kPa\n  mechanics.bending_stiffness_nm_per_rad: 0.3628\
+    \ -> 0.3628 [0.03, 1.5] N m/rad\n  mechanics.pressure_stiffening_per_kpa: 0.0124\
+    \ -> 0.0124 [0, 0.05] 1/kPa\n  mechanics.moment_nm_per_kpa: 0.0004857 -> 0.0004857\
+    \ [0.0001, 0.002] N m/kPa\n  mechanics.damping_s: 0.005188 -> 0.005188 [0.001,\
+    \ 0.03] s\n  mechanics.segment_mass_g: 3.956 -> 3.956 [1.5, 12] g\n  imu_noise.accel_noise_ug_per_rthz:\
+    \ 385.6 -> 385.6 [200, 1000] ug/√Hz\n  imu_noise.gyro_noise_dps_per_rthz: 0.00505\
     \ -> 0.00505 [0.003, 0.02] deg/s/√Hz\nstatistics (paper, start, fitted):\n  autoencoder\
-    \ error_ratio: 11.6, 18.07, 19.38\n  autoencoder accuracy: 0.9685, 0.9516, 0.9588\n\
-    \  autoencoder precision: 0.97, 0.975, 0.9849\n  autoencoder recall: 0.96, 0.9286,\
-    \ 0.9333\n  ocsvm accuracy: 0.9903, 0.9685, 0.9734\n  ocsvm precision: 1, 0.9758,\
-    \ 0.9807\n  ocsvm recall: 0.98, 0.9619, 0.9667\n  iforest accuracy: 0.8959, 0.9298,\
-    \ 0.9249\n  iforest precision: 0.83, 0.8851, 0.8745\n  iforest recall: 1, 0.9905,\
-    \ 0.9952"
+    \ error_ratio: 11.6, 18.2, 13.22\n  autoencoder accuracy: 0.9685, 0.937, 0.9492\n\
+    \  autoencoder precision: 0.97, 0.9742, 0.9565\n  autoencoder recall: 0.96, 0.9,\
+    \ 0.9429\n  ocsvm accuracy: 0.9903, 0.9661, 0.9758\n  ocsvm precision: 1, 0.9712,\
+    \ 0.9808\n  ocsvm recall: 0.98, 0.9619, 0.9714\n  iforest accuracy: 0.8959, 0.9104,\
+    \ 0.937\n  iforest precision: 0.83, 0.8879, 0.8966\n  iforest recall: 1, 0.9429,\
+    \ 0.9905"
