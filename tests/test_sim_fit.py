@@ -167,14 +167,13 @@ def test_fit_recovers_every_identifiable_quantity(fitted: dict) -> None:
         assert f.moment_nm_per_kpa / f.stiffness_nm_per_rad == pytest.approx(
             t.moment_nm_per_kpa / t.stiffness_nm_per_rad, rel=0.05
         ), c
-        # orifice over capacity (what the pressure sees): 10 % for the inlet, 30 % for
-        # the exhaust. The cavity empties through its internal channel, which does not
-        # scale with it, so the capacity the fit leaves at its design value is no longer
-        # absorbed exactly; an exhaust larger than the channel passes moves the trace
-        # little (chamber 6's channel is 92 mm long), so its area absorbs the most.
-        for valve, tolerance in (("inlet_cda_mm2", 0.10), ("exhaust_cda_mm2", 0.30)):
+        # orifice over capacity (what the pressure sees): 15 %. Through the internal
+        # channel the pressure's shape also sees the capacity (fitted as the compliance),
+        # which eight repetitions pin down to about 10 % (chamber 4's exhaust: 11 %; all
+        # seven chambers of the full calibration plan: within 8 %, docs/simulator.md)
+        for valve in ("inlet_cda_mm2", "exhaust_cda_mm2"):
             assert getattr(f, valve) / _capacity(f) == pytest.approx(
-                getattr(t, valve) / _capacity(t), rel=tolerance
+                getattr(t, valve) / _capacity(t), rel=0.15
             ), (c, valve)
         # the valves' delays: 1 ms
         for delay in (

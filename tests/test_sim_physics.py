@@ -13,6 +13,7 @@ from punctures.recorder.protocols import LOCALISATION, SEVERITY, Protocol
 from punctures.recorder.rig import EpisodeRequest, ImuConfig
 from punctures.recorder.sim import SimulatedRig
 from punctures.recorder.sim.imu import G0, dlpf_coefficients
+from punctures.recorder.sim.params import SimParams, VariationParams, physical_range
 
 # The leak test needs quiet valves for a while: a long baseline before the pulses.
 QUIET = Protocol(name="quiet", baseline_ms=1500.0, tail_ms=0.0)
@@ -215,6 +216,76 @@ def test_saturation_clips_at_int16_limits(ideal_imu_params):
     assert np.all(az == 32767)
     ax = stream.imu.accel_counts[:250, 0]  # the other axes stay in range and unclipped
     assert ax.min() > 0 and ax.max() < 32767
+
+
+def _quiet_rig(dt_ms: float = 1.0, **pneumatics: float) -> SimulatedRig:
+    """A rig without episode variation or unit spread, some pneumatics changed."""
+    base = SimParams()
+    quiet = VariationParams(
+        **{
+            f.name: 0.0
+            for f in dataclasses.fields(VariationParams)
+            if physical_range(VariationParams, f.name).low <= 0.0
+        }
+    )
+    params = dataclasses.replace(
+        base,
+        dt_ms=dt_ms,
+        variation=quiet,
+        pneumatics=dataclasses.replace(base.pneumatics, **pneumatics),
+    )
+    return SimulatedRig(seed=7, params=params)
+
+
+def _inflation(rig: SimulatedRig, chamber: int) -> tuple[np.ndarray, float]:
+    """The cavity's pressure rise after the inlet command (one value per ms), and the
+    tip's peak rate."""
+    raw, _ = rig.true_traces(LOCALISATION, [EpisodeRequest(LOCALISATION, chamber, Condition())])
+    per_ms = round(1.0 / rig.params.dt_ms)
+    p = raw.pressure_pa[0, ::per_ms, chamber - 1]
+    start = int(LOCALISATION.baseline_ms)
+    return p[start:] - p[0], float(np.abs(raw.imu_rate[0, :, 1]).max())
+
+
+def _rise_ms(rise: np.ndarray, fraction: float) -> int:
+    """When the rise first reaches `fraction` of its level 150 ms after the command."""
+    return int(np.argmax(rise >= fraction * rise[150]))
+
+
+def test_a_chamber_further_from_the_base_fills_later_through_its_longer_channel():
+    # Chamber k's channel is 10 + (k - 1/2) 15 mm long: 17.5 mm for chamber 1, 107.5 mm
+    # for chamber 7. Through a 0.5 mm channel the tip chamber's cavity reaches 90 % of
+    # its step some 25 ms after the base chamber's (43 and 69 ms measured); through a
+    # 3 mm one the channel hardly resists and every chamber fills alike (23 ms).
+    narrow = _quiet_rig(channel_diameter_mm=0.5)
+    base, tip = _inflation(narrow, 1)[0], _inflation(narrow, 7)[0]
+    assert _rise_ms(tip, 0.9) - _rise_ms(base, 0.9) >= 20
+    assert _rise_ms(tip, 0.5) > _rise_ms(base, 0.5)
+    wide = _quiet_rig(channel_diameter_mm=3.0)
+    base, tip = _inflation(wide, 1)[0], _inflation(wide, 7)[0]
+    assert abs(_rise_ms(tip, 0.9) - _rise_ms(base, 0.9)) <= 1
+    assert tip[150] == pytest.approx(base[150], rel=0.005)  # the same pulse, the same step
+    # the default 1 mm channel: the tip chamber still fills later than the base chamber
+    default = _quiet_rig()
+    assert _rise_ms(_inflation(default, 7)[0], 0.9) > _rise_ms(_inflation(default, 1)[0], 0.9)
+
+
+@pytest.mark.parametrize(
+    ("diameter_mm", "line_ml"), [(0.5, 2.0), (3.0, 0.2)], ids=["narrow-channel", "small-line"]
+)
+def test_the_gas_step_is_converged_at_the_corners_of_the_channel_ranges(diameter_mm, line_ml):
+    # The stiffest corner (a wide, short channel into a small line: time constants of
+    # microseconds) and the slowest (a narrow channel behind a large line): the 1 ms step
+    # against 0.25 ms, the settled pressure step within 1 %, the peak tip rate within 3 %.
+    for chamber in (1, 7):
+        coarse = _inflation(
+            _quiet_rig(1.0, channel_diameter_mm=diameter_mm, line_volume_ml=line_ml), chamber
+        )
+        fine = _inflation(
+            _quiet_rig(0.25, channel_diameter_mm=diameter_mm, line_volume_ml=line_ml), chamber
+        )
+        assert coarse[0][150] == pytest.approx(fine[0][150], rel=0.01), chamber
+        assert coarse[1] == pytest.approx(fine[1], rel=0.03), chamber
 
 
 def test_time_step_is_converged(raw_physics):

@@ -167,6 +167,13 @@ def _text(**changes: object) -> str:
             {"params__mechanics__damping_s": 5.0},
             r"params\.mechanics\.damping_s: 5\.0 is outside the allowed range \[0\.001, 0\.03\] s",
         ),
+        (
+            {
+                "params__pneumatics__chamber_volume_ml": 2.0,
+                "params__pneumatics__line_volume_ml": 2.0,
+            },
+            r"params\.pneumatics\.line_volume_ml: 2 mL is not below the chamber's volume",
+        ),
         ({"version": 2}, r"version: 2 is not a profile version"),
         ({"version": True}, r"version: True is not a profile version"),
         ({"format": "punctures-plan"}, r"format: 'punctures-plan' is not"),

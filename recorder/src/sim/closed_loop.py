@@ -35,8 +35,8 @@ from punctures.recorder.sim.physics import RigUnit
 from punctures.recorder.sim.pneumatics import (
     channel_lengths_m,
     circle_area_m2,
-    line_share,
     pump_mass_flow,
+    split_volume,
 )
 from punctures.validate import check_range
 
@@ -202,9 +202,8 @@ class ClosedLoopActuator:
         lag = dt / (pn.valve_time_constant_ms * 1e-3)
         gain_s = dt * rt / (pn.manifold_volume_ml * 1e-6)
         orifice = self.integ.orifice.constants()
-        share = line_share(pn)
-        cavity_m3 = unit.volume_m3 * (1.0 - share)
-        line_capacity = unit.volume_m3 * share / rt
+        cavity_m3, line_m3 = split_volume(unit.volume_m3, pn)
+        line_capacity = line_m3 / rt
         channel_m = channel_lengths_m(geo.length, pn.channel_lead_mm)
         channel_d, viscosity = pn.channel_diameter_mm * 1e-3, gas.viscosity_pa_s
         cda = np.concatenate([unit.inlet_cda_m2, unit.exhaust_cda_m2, self.leak_cda[0]])

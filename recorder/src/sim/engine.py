@@ -43,7 +43,7 @@ from punctures.recorder.sim.mechanics import (
 )
 from punctures.recorder.sim.params import SimParams
 from punctures.recorder.sim.physics import BatchPhysics
-from punctures.recorder.sim.pneumatics import Orifice, channel_lengths_m, line_share
+from punctures.recorder.sim.pneumatics import Orifice, channel_lengths_m, split_volume
 
 
 @dataclass(frozen=True)
@@ -358,7 +358,7 @@ class _GasStep:
         dt = params.dt_ms * 1e-3
         rt = gas.r_specific * gas.temperature_k
         rho_atm = gas.p_atm / rt
-        share = line_share(pn)
+        cavity_m3, line_m3 = split_volume(phys.volume_m3, pn)
         return cls(
             rt=rt,
             manifold_gain=dt * rt / (pn.manifold_volume_ml * 1e-6),
@@ -380,8 +380,8 @@ class _GasStep:
             inlet_cda_m2=_contiguous(_with_group(phys.inlet_cda_m2, phys.group_inlet_cda_m2)),
             exhaust_cda_m2=_contiguous(_with_group(phys.exhaust_cda_m2, phys.group_exhaust_cda_m2)),
             leak_cda_m2=_contiguous(phys.puncture_cda_m2),
-            cavity_volume_m3=_contiguous(phys.volume_m3 * (1.0 - share)),
-            line_volume_m3=_contiguous(phys.volume_m3 * share),
+            cavity_volume_m3=_contiguous(cavity_m3),
+            line_volume_m3=_contiguous(line_m3),
             compliance_m3_per_pa=_contiguous(phys.compliance_m3_per_pa),
             channel_length_m=_contiguous(channel_lengths_m(geo.length, pn.channel_lead_mm)),
             stroke_phase=_contiguous(phys.pump_phase_rad),

@@ -195,6 +195,17 @@ class PneumaticParams:
         "pre-inflation of finger-sized silicone actuators (the paper gives none)",
     )
 
+    def check_line(self, where: str = "pneumatics") -> None:
+        """`InvalidInput` unless the line is smaller than the chamber's volume, which
+        includes it: a line as large as the whole volume would leave no chamber."""
+        if not self.line_volume_ml < self.chamber_volume_ml:
+            raise InvalidInput(
+                f"{where}.line_volume_ml",
+                f"{self.line_volume_ml:g} mL is not below the chamber's volume "
+                f"(chamber_volume_ml {self.chamber_volume_ml:g} mL, its line included): "
+                "give a smaller line or a larger chamber",
+            )
+
 
 @dataclass(frozen=True)
 class MechanicalParams:
@@ -487,6 +498,7 @@ def check_physical(params: SimParams, where: str = "sim") -> SimParams:
     flat = _flatten(params.to_dict())
     for key, rng in param_ranges().items():
         rng.check(f"{where}.{key}", flat[key])
+    params.pneumatics.check_line(f"{where}.pneumatics")
     return params
 
 

@@ -13,7 +13,6 @@ import math
 
 import numpy as np
 
-from punctures.errors import InvalidInput
 from punctures.recorder.sim.params import GasParams, PneumaticParams
 
 
@@ -67,18 +66,18 @@ def channel_lengths_m(segment_length_m: np.ndarray, lead_mm: float) -> np.ndarra
     return lead_mm * 1e-3 + np.cumsum(length) - length / 2.0
 
 
-def line_share(pneu: PneumaticParams) -> float:
-    """The share of each chamber's volume on the valves' side of its channel (its line);
-    the rest is the cavity. A line as large as the whole volume leaves no chamber."""
-    share = pneu.line_volume_ml / pneu.chamber_volume_ml
-    if not 0.0 <= share < 1.0:
-        raise InvalidInput(
-            "pneumatics.line_volume_ml",
-            f"{pneu.line_volume_ml:g} mL is not below the chamber's volume "
-            f"(chamber_volume_ml {pneu.chamber_volume_ml:g} mL, its line included): "
-            "give a smaller line or a larger chamber",
-        )
-    return share
+# A chamber cast so small that its line would fill it (a unit drawn at the far end of a
+# large volume spread) keeps this share of its volume as its cavity.
+MIN_CAVITY_SHARE = 0.1
+
+
+def split_volume(volume_m3: np.ndarray, pneu: PneumaticParams) -> tuple[np.ndarray, np.ndarray]:
+    """Each chamber's volume (at 0 kPa gauge, its line included) as its cavity's and its
+    line's: the line is the tubing, the same for every chamber; the cavity the rest."""
+    pneu.check_line()
+    volume = np.asarray(volume_m3, dtype=np.float64)
+    line = np.minimum(pneu.line_volume_ml * 1e-6, (1.0 - MIN_CAVITY_SHARE) * volume)
+    return volume - line, line
 
 
 def pump_mass_flow(p_supply: np.ndarray, pneu: PneumaticParams, gas: GasParams) -> np.ndarray:

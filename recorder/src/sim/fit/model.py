@@ -122,6 +122,9 @@ _C, _I, _P = Part.CHAMBER, Part.IMU, Part.PARAMS
 QUANTITIES: tuple[Quantity, ...] = (
     Quantity("moment_nm_per_kpa", _C, Reach.ALL, log=True),
     Quantity("inlet_cda_mm2", _C, Reach.OWN, log=True, needs_pressure=True),
+    # The chamber's internal channel, whose conductance does not scale with it, tells
+    # its capacity from its valves' areas once the pressure is recorded (docstring).
+    Quantity("compliance_ml_per_kpa", _C, Reach.OWN, log=True, needs_pressure=True),
     Quantity("exhaust_cda_mm2", _C, Reach.OWN, log=True),
     Quantity("inlet_open_delay_ms", _C, Reach.OWN),
     Quantity("inlet_close_delay_ms", _C, Reach.OWN, needs_pressure=True),
