@@ -262,7 +262,13 @@ def test_provenance_says_what_was_fitted_and_what_was_kept(fitted: dict) -> None
     assert prov.method == "sim fit" and prov.seed == 0
     assert prov.targets["chambers"] == list(CHAMBERS) and prov.targets["pressure"] is True
     assert len(prov.recordings) == 1
-    for text in ("moment_nm_per_kpa", "chamber volume and compliance", "segment and tip masses"):
+    for text in (
+        "moment_nm_per_kpa",
+        "compliance_ml_per_kpa",
+        "chamber volume",
+        "internal channels and lines",
+        "segment and tip masses",
+    ):
         assert text in prov.log
     history = [float(v) for v in prov.log.splitlines()[0].split("objective ")[1].split(" -> ")]
     assert history[-1] < 0.01 * history[0]  # the objective fell
@@ -289,7 +295,12 @@ def test_without_pressure_the_fit_keeps_what_only_pressure_identifies(
         got.unit.chambers[2],
         fitted["hidden"].unit.chambers[2],
     )
-    for kept in ("inlet_cda_mm2", "inlet_close_delay_ms", "exhaust_close_delay_ms"):
+    for kept in (
+        "inlet_cda_mm2",
+        "inlet_close_delay_ms",
+        "exhaust_close_delay_ms",
+        "compliance_ml_per_kpa",
+    ):
         assert getattr(fit, kept) == getattr(design, kept), kept
     # the IMU sees a short pulse's middle, not its edges: the opening delay absorbs the
     # closing delay's error, and their mean is recovered (1 ms)
@@ -300,6 +311,7 @@ def test_without_pressure_the_fit_keeps_what_only_pressure_identifies(
         ]
         assert mid[0] == pytest.approx(mid[1], abs=1.0), valve
     assert "inlet orifice, closing delays" in got.provenance.log
+    assert "chamber compliance" in got.provenance.log
     assert got.params.pressure_sensor.noise_kpa == SimParams().pressure_sensor.noise_kpa
 
 

@@ -46,8 +46,10 @@ KEPT = {
     "trace unchanged",
     "how stiffness is shared between segments": "the tip's motion hardly changes with it; one "
     "stiffness for all",
-    "chamber volume and compliance": "the pressure sees only orifice area over capacity: the "
-    "orifices absorb it",
+    "chamber volume": "the pressure sees the capacity at the nominal pressure, which the "
+    "fitted compliance carries (without pressure the orifices absorb it)",
+    "internal channels and lines": "the rig's build (bore, lead, tubing volume): the base "
+    "profile's",
     "pump, manifold, valve plunger lag, gas": "seen only through the same flows",
     "IMU sensitivity errors": "they scale a trace as the moment does",
     "IMU drift": "too slow to show in a short session; zero in the fitted unit",
@@ -58,6 +60,8 @@ KEPT = {
 KEPT_WITHOUT_PRESSURE = {
     "inlet orifice, closing delays": "without pressure only their product with the moment "
     "shows, and the IMU sees a pulse's middle (the opening delays absorb the closing ones)",
+    "chamber compliance": "without pressure only orifice area over capacity shows: the "
+    "orifices absorb it",
     "pre-inflation spread, pressure-sensor noise": "seen only in the pressures",
 }
 

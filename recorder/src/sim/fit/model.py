@@ -8,7 +8,10 @@ What is fitted, and why only that (docs/simulator.md, section 10, has the table)
   the responses);
 - with pressure recorded, also per chamber: the inlet valve's effective area and both
   closing delays (the pressure step and its ramp are measured, so the moment and the
-  opening delays no longer absorb them);
+  opening delays no longer absorb them), and the compliance (the cavity fills through
+  its internal channel, whose conductance does not scale with the chamber, so the
+  pressure's shape sees the capacity apart from the areas; the compliance carries it,
+  the line and its volume being the rig's tubing);
 - for the chain: one bending stiffness for every segment (the bending mode's frequency,
   given the segment masses) and the Rayleigh damping coefficient (the mode's decay);
 - the IMU part: the offsets of both sensors and how the bending signal leaks into the
@@ -17,10 +20,11 @@ What is fitted, and why only that (docs/simulator.md, section 10, has the table)
 
 Left at their defaults, with the reason: segment and tip masses (scaling masses,
 stiffnesses and moments together leaves every trace unchanged); how the stiffness is
-shared between segments (the tip's motion hardly changes with it); chamber volume and
-compliance (the chamber's pressure obeys dp/dt = R T m / capacity with the mass flow
-proportional to the effective area, so only area over capacity is seen: the areas
-absorb it); pump, manifold and valve plunger lag (seen only through the same flows);
+shared between segments (the tip's motion hardly changes with it); the chamber's
+volume (the fitted compliance carries the capacity) and, without pressure, its
+compliance too (the IMU sees only area over capacity: the areas absorb it); the internal
+channels and lines (the rig's build); pump, manifold and valve plunger lag (seen only
+through the same flows);
 sensitivity errors (they scale a trace like the moment does); without pressure, the
 inlet area and the closing delays (they set the air mass of a pulse, which only the
 moment's product with it shows, and the IMU sees a short pulse's middle, not its edges).
