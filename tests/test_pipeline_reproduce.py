@@ -34,6 +34,7 @@ PAPER_ROWS = (
     "isolation forest (100 learners), Dataset 1",
     "severity perceptron (tanh)",
     "response ratio (ours, beyond the paper)",
+    "innovation ratio (ours, beyond the paper)",
     "recovery",
 )
 
@@ -84,7 +85,7 @@ def test_quick_report_has_every_row_of_the_paper_table(quick):
     assert [r["result"] for r in metrics["side_by_side"]] == list(PAPER_ROWS)
     fitted = metrics["calibration"]["paper-calibrated"]["fitted"]
     assert set(fitted) == set(load_profile("paper-calibrated").provenance.targets)
-    assert all("not evaluated" not in r["deployable_rule"] for r in metrics["side_by_side"][:8])
+    assert all("not evaluated" not in r["deployable_rule"] for r in metrics["side_by_side"][:9])
     for fig in metrics["figures"]:
         assert (quick / "report" / fig).stat().st_size > 1000
     names = {Path(f).name for f in metrics["figures"]}
@@ -288,8 +289,9 @@ def test_a_renamed_build_of_the_dataset1_recipe_fills_the_dataset1_rows(quick, t
         assert "not evaluated" not in mine["paper_rule"] + mine["deployable_rule"]
         assert row["paper_rule"].startswith(mine["paper_rule"])
         assert row["deployable_rule"].startswith(mine["deployable_rule"])
-    ratio = rows["response ratio (ours, beyond the paper)"]["deployable_rule"]
-    assert ratio.startswith("Dataset 1: ")
+    for ours in ("response ratio", "innovation ratio"):
+        ratio = rows[f"{ours} (ours, beyond the paper)"]["deployable_rule"]
+        assert ratio.startswith("Dataset 1: "), ours
     write_report(evaluation, tmp_path / "report")
     figures = json.loads((tmp_path / "report" / "metrics.json").read_text())["figures"]
     for needed in ("accuracy_per_chamber_dataset1.png", "reconstruction_errors_dataset1.png"):

@@ -167,19 +167,23 @@ def side_by_side(ev: Evaluation, selection: str = TTEST) -> list[tuple[str, str,
         )
     mse = NOT_EVALUATED if ev.severity is None else f"MSE {ev.severity.summary()['mse']:.4f}"
     rows.append(("severity perceptron (tanh)", f"MSE {paper.SEVERITY_MSE}", mse, "(no threshold)"))
-    ours = "; ".join(
-        f"Dataset {n}: {_pct(r.accuracy)}"
-        for n, recipe in DETECTION_RECIPES.items()
-        if (r := f(DetectorKind.RESPONSE_RATIO, recipe, DEPLOYABLE)) is not None
-    )
-    rows.append(
-        (
-            "response ratio (ours, beyond the paper)",
-            "not in the paper",
-            "(no batch rule)",
-            ours or NOT_EVALUATED,
+    for kind, label in (
+        (DetectorKind.RESPONSE_RATIO, "response ratio"),
+        (DetectorKind.INNOVATION_RATIO, "innovation ratio"),
+    ):
+        ours = "; ".join(
+            f"Dataset {n}: {_pct(r.accuracy)}"
+            for n, recipe in DETECTION_RECIPES.items()
+            if (r := f(kind, recipe, DEPLOYABLE)) is not None
         )
-    )
+        rows.append(
+            (
+                f"{label} (ours, beyond the paper)",
+                "not in the paper",
+                "(no batch rule)",
+                ours or NOT_EVALUATED,
+            )
+        )
     rows.append(
         (
             "recovery",
