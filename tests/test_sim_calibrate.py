@@ -4,13 +4,14 @@ documented physical ranges, reproducible, and refusing what it cannot do."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from recorder_helpers import run_cli
 
 from punctures.apps import paper
-from punctures.apps.calibration.chain import ChainResult, OcsvmSetting
+from punctures.apps.calibration.chain import ChainResult, OcsvmSetting, pooled
 from punctures.apps.calibration.fit import CalibrationFailed, first_points
 from punctures.apps.calibration.objective import objective, profiled_setting, terms
 from punctures.apps.calibration.space import (
@@ -198,6 +199,7 @@ def test_a_tiny_calibration_is_reproducible_and_writes_a_profile_with_provenance
     assert prov.targets == get_target(PAPER_DATASET1).paper_numbers()
     assert "COBYLA" in prov.log and "evaluations: " in prov.log
     assert "objective (sum of squared z-scores): " in prov.log
+    assert "campaigns per evaluation: 1 (seeds 2 to 2;" in prov.log
     assert "one-class SVM setting (profiled out" in prov.log and " x scale" in stderr
     sha = load_profile("uncalibrated").sha256
     assert f"started from: rig profile 'uncalibrated' (uncalibrated, sha256 {sha})" in prov.log
@@ -206,6 +208,72 @@ def test_a_tiny_calibration_is_reproducible_and_writes_a_profile_with_provenance
     assert fitted[group][field] != defaults[group][field]
     fitted[group][field] = defaults[group][field]
     assert fitted == defaults  # nothing but the fitted parameter moved
+
+
+def test_campaigns_pool_into_one_result_of_their_means_and_summed_counts():
+    target = get_target(PAPER_DATASET1)
+    names = [s.name for s in target.statistics]
+    ratio = next(s.name for s in target.statistics if s.statistic == Statistic.ERROR_RATIO)
+    setting = OcsvmSetting(0.01, 0.5)
+
+    def result(value: float, ratio_value: float, ocsvm: float) -> ChainResult:
+        stats = {n: (ratio_value if n == ratio else value) for n in names}
+        svm = {n: ocsvm for n in names if n.startswith("ocsvm")}
+        return ChainResult(stats, 400, 200, (1.0, ratio_value), {setting: svm})
+
+    a, b = result(0.90, 10.0, 0.5), result(0.98, 40.0, 0.7)
+    assert pooled(target, [a]) is a
+    both = pooled(target, [a, b])
+    assert both.statistics[ratio] == pytest.approx(20.0)  # geometric: a ratio
+    assert all(both.statistics[n] == pytest.approx(0.94) for n in names if n != ratio)
+    assert (both.episodes, both.punctured) == (800, 400)  # the standard errors shrink
+    assert both.mean_errors == pytest.approx((1.0, 25.0))
+    assert both.ocsvm_by_setting[setting]["ocsvm accuracy"] == pytest.approx(0.6)
+    assert objective(target, both) != objective(target, a)
+
+
+def test_a_calibration_over_two_campaigns_runs_both_seeds(tmp_path, capsys):
+    """Each evaluation pools the campaigns of seeds 2 and 3: its objective is neither
+    seed's alone, and its history belongs to another fit than one campaign's."""
+    args = ["sim", "calibrate", "--target", PAPER_DATASET1, *TINY, "--budget", "1"]
+
+    def first_objective(seed: int, campaigns: int, history: Path) -> float:
+        code, _, err = run_cli(
+            [
+                *args,
+                "--seed",
+                str(seed),
+                "--campaigns",
+                str(campaigns),
+                "--history",
+                str(history),
+                "--out",
+                str(tmp_path / "never.yaml"),
+            ],
+            capsys,
+        )
+        assert code == 1 and not (tmp_path / "never.yaml").exists(), err  # budget of 1
+        return float(err.split("objective ")[1].split(" ")[0])
+
+    two = first_objective(2, 2, tmp_path / "two.jsonl")
+    assert two not in (
+        first_objective(2, 1, tmp_path / "a.jsonl"),
+        first_objective(3, 1, tmp_path / "b.jsonl"),
+    )
+    assert '"campaigns": 2' in (tmp_path / "two.jsonl").read_text().splitlines()[0]
+    code, _, err = run_cli(
+        [
+            *args,
+            "--seed",
+            "2",
+            "--history",
+            str(tmp_path / "two.jsonl"),
+            "--out",
+            str(tmp_path / "x.yaml"),
+        ],
+        capsys,
+    )
+    assert code == 2 and "belongs to another fit" in err
 
 
 def test_a_stopped_calibration_resumes_from_its_history(tmp_path, capsys):
@@ -265,6 +333,7 @@ def test_a_calibration_that_cannot_converge_says_so_and_writes_nothing(tmp_path,
         (["--target", PAPER_DATASET1, "--fit", "mechanics.gravity"], "not an estimate"),
         (["--target", PAPER_DATASET1, "--fit", "mechanics.nonsense"], "not a parameter"),
         (["--target", PAPER_DATASET1, "--seed", "-1"], "--seed"),
+        (["--target", PAPER_DATASET1, "--campaigns", "0"], "--campaigns"),
         (["--target", PAPER_DATASET1, "--start", "no-such-rig"], "neither a built-in profile"),
         (["--target", PAPER_DATASET1, "--workers", "0"], "--workers"),
     ],

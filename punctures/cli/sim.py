@@ -116,6 +116,11 @@ def calibrate(
     out: Path = typer.Option(..., "--out", help="The rig profile YAML to write (a new file)."),
     seed: int = typer.Option(0, "--seed", help="Seed of every evaluation's simulated campaign."),
     budget: int = typer.Option(60, "--budget", help="At most this many evaluations of the chain."),
+    campaigns: int = typer.Option(
+        1,
+        "--campaigns",
+        help="Campaigns per evaluation, of seeds --seed, --seed + 1, ...: their statistics pooled.",
+    ),
     name: str = typer.Option("paper-calibrated", "--name", help="The profile's name."),
     fit: list[str] = typer.Option(
         [],
@@ -162,6 +167,7 @@ def calibrate(
         tuple(fit),
         start=start,
         history=str(history) if history else "",
+        campaigns=campaigns,
     )
     if out.exists():
         raise InvalidInput("--out", f"{out} already exists; give a new file for the profile")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -143,6 +144,36 @@ def statistics_of(
     labels = ae.labels.astype(bool)
     means = (float(np.mean(ae.scores[~labels])), float(np.mean(ae.scores[labels])))
     return ChainResult(values, len(labels), int(labels.sum()), means, by_setting)
+
+
+def pooled(target: CalibrationTarget, results: Sequence[ChainResult]) -> ChainResult:
+    """One candidate's statistics over several campaigns (seeds): each statistic's mean
+    over them (the error ratio's geometric mean, as it is a ratio), the mean errors'
+    means, and the test splits' counts summed, so the objective's standard errors are
+    those of the campaigns' test splits together."""
+    if len(results) == 1:
+        return results[0]
+    ratios = {s.name for s in target.statistics if s.statistic == Statistic.ERROR_RATIO}
+
+    def mean(name: str, values: list[float]) -> float:
+        if name in ratios:
+            return float(np.exp(np.mean(np.log(values))))
+        return float(np.mean(values))
+
+    first = results[0]
+    statistics = {n: mean(n, [r.statistics[n] for r in results]) for n in first.statistics}
+    by_setting = {
+        setting: {n: mean(n, [r.ocsvm_by_setting[setting][n] for r in results]) for n in stats}
+        for setting, stats in first.ocsvm_by_setting.items()
+    }
+    errors = tuple(float(np.mean([r.mean_errors[i] for r in results])) for i in (0, 1))
+    return ChainResult(
+        statistics,
+        sum(r.episodes for r in results),
+        sum(r.punctured for r in results),
+        (errors[0], errors[1]),
+        by_setting,
+    )
 
 
 _OCSVM_KEY = detector_key(DetectorKind.OCSVM, SelectionMethod.TTEST)

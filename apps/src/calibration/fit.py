@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from punctures.apps.calibration.chain import ChainJob, ChainResult, OcsvmSetting, run_job
+from punctures.apps.calibration.chain import ChainJob, ChainResult, OcsvmSetting, pooled, run_job
 from punctures.apps.calibration.history import History
 from punctures.apps.calibration.objective import Term, objective, profiled_setting, terms
 from punctures.apps.calibration.space import ParameterSpace, calibration_space
@@ -61,6 +61,7 @@ INITIAL_RADIUS = 0.25  # of each coordinate's [0, 1]: a quarter of the log range
 FINAL_RADIUS = 0.01
 TOLERANCE = 1.0  # chi-square units
 MAX_BUDGET = 10_000
+MAX_CAMPAIGNS = 20
 
 Mapper = Callable[[Callable[[ChainJob], ChainResult], Sequence[ChainJob]], Iterable[ChainResult]]
 
@@ -84,11 +85,15 @@ class CalibrationSettings:
     workdir: str | None = None  # scratch folders of the evaluations
     start: str = ""  # the rig profile (built-in name or file) the fit starts from; "": defaults
     history: str = ""  # the evaluations' JSON-lines file (`history`); "": none kept
+    # campaigns per evaluation, of seeds seed, seed + 1, ...: their statistics pooled
+    # (`chain.pooled`), so one campaign's draw of rig unit and episodes weighs less
+    campaigns: int = 1
 
     def __post_init__(self) -> None:
         get_target(self.target)  # an unknown or blind target is refused here
         check_int("--seed", self.seed, 0, 2**63 - 1)
         check_int("--budget", self.budget, 1, MAX_BUDGET)
+        check_int("--campaigns", self.campaigns, 1, MAX_CAMPAIGNS)
         check_range("fraction", self.fraction, 0.0, 1.0, low_inclusive=False)
         check_range("--tolerance", self.tolerance, 0.0, 1e9, low_inclusive=False)
         calibration_space(keys=self.fit)  # an unknown or unfittable key is refused here
@@ -153,10 +158,14 @@ class _Search:
         self.stop_reason = ""
         self.converged = False
 
-    def _job(self, u: np.ndarray) -> ChainJob:
+    def _jobs(self, u: np.ndarray) -> list[ChainJob]:
+        """One chain job per campaign of the candidate `u`."""
         s = self.settings
         params = self.space.params_at(u).to_dict()
-        return ChainJob(s.target, params, s.seed, s.fraction, s.workdir)
+        return [
+            ChainJob(s.target, params, s.seed + i, s.fraction, s.workdir)
+            for i in range(s.campaigns)
+        ]
 
     def evaluate_many(self, points: Sequence[np.ndarray]) -> list[Evaluated]:
         """Evaluate the points not yet evaluated as one batch, in the given order."""
@@ -167,10 +176,15 @@ class _Search:
             todo = todo[:room]
         known = self.history_file.known if self.history_file else {}
         run = [k for k in todo if k not in known]
-        results = iter(self.mapper(run_job, [self._job(np.array(k)) for k in run]) if run else [])
+        jobs = [job for k in run for job in self._jobs(np.array(k))]
+        results = iter(self.mapper(run_job, jobs) if run else [])
         for key in todo:  # as the mapper yields them (in `run`'s order), so each is logged
             replayed = key in known
-            result = known[key] if replayed else next(results)
+            result = (
+                known[key]
+                if replayed
+                else pooled(self.target, [next(results) for _ in range(self.settings.campaigns)])
+            )
             if self.history_file:
                 self.history_file.add(key, result)
             self._record(key, result, replayed)
@@ -291,6 +305,8 @@ def _identity(settings: CalibrationSettings, space: ParameterSpace, version: str
     return {
         "target": settings.target,
         "seed": settings.seed,
+        # only when more than one, so a history of one campaign per evaluation stays valid
+        **({"campaigns": settings.campaigns} if settings.campaigns > 1 else {}),
         "fraction": settings.fraction,
         "parameters": list(space.keys),
         "start": profile.sha256 if profile else "uncalibrated defaults",

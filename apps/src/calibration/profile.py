@@ -26,6 +26,8 @@ def summary(result: CalibrationResult) -> str:
         f"objective (sum of squared z-scores): {start.objective:.2f} at the start, "
         f"{best.objective:.2f} at the end (evaluation {best.index})",
         f"campaign fraction: {s.fraction:g}",
+        f"campaigns per evaluation: {s.campaigns} (seeds {s.seed} to {s.seed + s.campaigns - 1}; "
+        "the error ratio's geometric mean, the other statistics' means)",
         "one-class SVM setting (profiled out, the paper gives none): "
         f"{_setting(start.ocsvm)} at the start, {_setting(best.ocsvm)} at the end",
         f"started from: {_start(result)}",
