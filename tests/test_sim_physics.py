@@ -303,3 +303,38 @@ def test_time_step_is_converged(raw_physics):
     peak_c = np.abs(coarse.imu_rate[0, :, 1]).max()
     peak_f = np.abs(fine.imu_rate[0, :, 1]).max()
     assert peak_c == pytest.approx(peak_f, rel=0.03)
+
+
+@pytest.mark.parametrize(
+    ("p_a", "p_b"),
+    [(150e3, 101.3e3), (125e3, 120e3), (120.1e3, 120e3), (101.3e3, 118e3), (300e3, 101.3e3)],
+    ids=["subsonic", "near-balance", "laminar", "reversed", "choked"],
+)
+def test_the_gas_steps_slopes_are_those_of_its_flows(p_a, p_b):
+    # The linearly implicit step is only as good as its slopes: each against a central
+    # difference of the flow itself, within 1e-4 relative (away from a branch's edge).
+    from punctures.recorder.sim.chamber_gas import channel_flow, orifice_flow
+    from punctures.recorder.sim.pneumatics import Orifice
+
+    constants = Orifice(SimParams().gas).constants()
+    cda, h = 3e-7, 1.0
+    m, d_a, d_b = orifice_flow(p_a, p_b, cda, constants)
+    assert np.sign(m) == np.sign(p_a - p_b)
+    num_a = (
+        orifice_flow(p_a + h, p_b, cda, constants)[0]
+        - orifice_flow(p_a - h, p_b, cda, constants)[0]
+    ) / (2 * h)
+    num_b = (
+        orifice_flow(p_a, p_b + h, cda, constants)[0]
+        - orifice_flow(p_a, p_b - h, cda, constants)[0]
+    ) / (2 * h)
+    assert d_a == pytest.approx(num_a, rel=1e-4, abs=1e-15)
+    assert d_b == pytest.approx(num_b, rel=1e-4, abs=1e-15)
+    rt = 287.05 * 293.15
+    for diameter in (0.5e-3, 1e-3, 3e-3):  # laminar to turbulent
+        flow, slope = channel_flow(p_a, p_b, 0.1, diameter, 1.81e-5, rt)
+        assert np.sign(flow) == np.sign(p_a - p_b)
+        # the density is held at the step's mean pressure: difference the drop alone
+        up = channel_flow(p_a + h, p_b - h, 0.1, diameter, 1.81e-5, rt)[0]
+        down = channel_flow(p_a - h, p_b + h, 0.1, diameter, 1.81e-5, rt)[0]
+        assert slope == pytest.approx((up - down) / (4 * h), rel=1e-4), diameter

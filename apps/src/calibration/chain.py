@@ -166,12 +166,12 @@ def pooled(target: CalibrationTarget, results: Sequence[ChainResult]) -> ChainRe
         setting: {n: mean(n, [r.ocsvm_by_setting[setting][n] for r in results]) for n in stats}
         for setting, stats in first.ocsvm_by_setting.items()
     }
-    errors = tuple(float(np.mean([r.mean_errors[i] for r in results])) for i in (0, 1))
+    working, punctured = np.mean([r.mean_errors for r in results], axis=0)
     return ChainResult(
         statistics,
         sum(r.episodes for r in results),
         sum(r.punctured for r in results),
-        (errors[0], errors[1]),
+        (float(working), float(punctured)),
         by_setting,
     )
 

@@ -17,8 +17,8 @@ one 2 x 2 system. A choked valve's flow does not depend on the pressure downstre
 its slope is 0 and it enters as it is; a nearly balanced flow enters implicitly and
 settles without overshoot.
 
-`orifice_flow` is `pneumatics.Orifice.mass_flow` for one orifice, with its slopes; the
-step loop (`steploop.integrate`) and the closed-loop hold (`closed_loop.py`) both call
+`orifice_flow` is the orifice model of `pneumatics.py` for one orifice, with its slopes
+(its constants from `pneumatics.Orifice`); the step loop (`steploop.integrate`) and the closed-loop hold (`closed_loop.py`) both call
 `chamber_step`.
 """
 

@@ -21,7 +21,8 @@ def circle_area_m2(diameter_mm: np.ndarray | float) -> np.ndarray | float:
 
 
 class Orifice:
-    """Mass flow through an orifice of effective area `cda` (m^2), vectorised."""
+    """The isentropic nozzle's constants for one gas; `chamber_gas.orifice_flow` computes
+    the mass flow through an orifice of effective area `cda` (m^2) with them."""
 
     def __init__(self, gas: GasParams) -> None:
         g, rt = gas.gamma, gas.r_specific * gas.temperature_k
@@ -35,7 +36,7 @@ class Orifice:
         self._laminar = self._subsonic * math.sqrt(r**self._e1 - r**self._e2) / (1.0 - r)
 
     def constants(self) -> np.ndarray:
-        """What `mass_flow` computes with, in the order the compiled step loop reads them."""
+        """What `chamber_gas.orifice_flow` computes with, in the order it reads them."""
         return np.array(
             [
                 self.critical_ratio,
@@ -47,16 +48,6 @@ class Orifice:
                 self._laminar,
             ]
         )
-
-    def mass_flow(self, p_a: np.ndarray, p_b: np.ndarray, cda: np.ndarray) -> np.ndarray:
-        """kg/s from side a to side b (negative when b is at the higher pressure)."""
-        p_up = np.maximum(p_a, p_b)
-        p_dn = np.minimum(p_a, p_b)
-        r = p_dn / p_up
-        psi = np.sqrt(np.maximum(r**self._e1 - r**self._e2, 0.0))
-        coeff = np.where(r <= self.critical_ratio, self._choked, self._subsonic * psi)
-        coeff = np.where(r > self.laminar_ratio, self._laminar * (1.0 - r), coeff)
-        return np.sign(p_a - p_b) * cda * p_up * coeff
 
 
 def channel_lengths_m(segment_length_m: np.ndarray, lead_mm: float) -> np.ndarray:
