@@ -3,6 +3,7 @@ statistics (`calibrate`)."""
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -202,3 +203,99 @@ def calibrate(
         f"{result.start.objective:.2f} -> {result.best.objective:.2f} in "
         f"{result.evaluations} evaluations, {time.perf_counter() - t0:.0f} s"
     )
+
+
+@app.command()
+def score(
+    target: str = typer.Option(
+        ..., "--target", help="What to score against: 'paper-dataset1' (the paper's Dataset 1)."
+    ),
+    profile: str = typer.Option(
+        "paper-calibrated", "--profile", help="The rig profile to score (built-in name or file)."
+    ),
+    seeds: str = typer.Option(
+        "0-4", "--seeds", help="The campaigns' seeds: 0-4, 3 or 0,2,5-9 (each seed a campaign)."
+    ),
+    workers: int | None = WORKERS_OPTION,
+    cluster: str | None = CLUSTER_OPTION,
+    scheduler_file: Path | None = SCHEDULER_FILE_OPTION,
+    fraction: float = typer.Option(
+        1.0, "--fraction", help="Simulate this fraction of the campaign (smoke tests)."
+    ),
+    json: bool = typer.Option(False, "--json", help="Print the scores as JSON."),
+) -> None:
+    """Score a rig profile against a target on several campaigns: each seed's statistics
+    and objective (what `calibrate` evaluates), their pool and their spread."""
+    from punctures.apps import workflow
+    from punctures.apps.calibration.objective import Term, describe_terms
+    from punctures.apps.calibration.score import Scored, score_profile
+    from punctures.apps.calibration.targets import Statistic, get_target
+    from punctures.cluster import open_engine
+    from punctures.recorder.sim.profiles import load_profile
+    from punctures.recorder.sweep import parse_seeds
+    from punctures.validate import check_range
+
+    get_target(target)  # an unknown or blind target is refused before anything runs
+    check_range("--fraction", fraction, 0.0, 1.0, low_inclusive=False)
+    chosen = parse_seeds(seeds)
+    rig = load_profile(profile)
+    spec = cluster_spec(workers, cluster, scheduler_file)
+    with open_engine(spec, say=workflow.stderr) as engine:
+        result = score_profile(target, rig.params, chosen, mapper=engine.map, fraction=fraction)
+    spread = result.spread()
+    kinds = {s.name: s.statistic for s in get_target(target).statistics}
+
+    def as_json(s: Scored) -> dict[str, object]:
+        return {
+            "objective": s.objective,
+            "statistics": {t.name: t.measured for t in s.terms},
+            "ocsvm_setting": (
+                {"nu": s.ocsvm.nu, "gamma_scale": s.ocsvm.gamma_scale} if s.ocsvm else None
+            ),
+            "mean_errors": list(s.result.mean_errors),
+            "episodes": s.result.episodes,
+            "punctured": s.result.punctured,
+        }
+
+    if json:
+        echo_json(
+            {
+                "target": target,
+                "profile": rig.name,
+                "sha256": rig.sha256,
+                "seeds": list(chosen),
+                "campaigns": [
+                    {"seed": seed, **as_json(s)}
+                    for seed, s in zip(chosen, result.campaigns, strict=True)
+                ],
+                "pooled": as_json(result.pooled),
+                "spread": spread,
+                "paper": {t.name: t.paper for t in result.pooled.terms},
+            }
+        )
+        return
+    typer.echo(f"{target} on rig profile {rig.name!r} (sha256 {rig.sha256[:12]}):")
+    for seed, s in zip(chosen, result.campaigns, strict=True):
+        typer.echo(
+            f"  seed {seed}: objective {s.objective:.2f}; {describe_terms(s.terms, s.ocsvm)}"
+        )
+    p = result.pooled
+    if len(chosen) > 1:
+        typer.echo(
+            f"  pooled ({len(chosen)} campaigns): objective {p.objective:.2f}; "
+            + describe_terms(p.terms, p.ocsvm)
+        )
+    paper = [Term(t.name, t.paper, t.paper, 0.0) for t in p.terms]
+    typer.echo(f"  paper: {describe_terms(paper, None)}")
+    if len(chosen) > 1:
+        typer.echo(
+            "  spread across the campaigns (standard deviation, in points; the error "
+            "ratio's as a factor): "
+            + "; ".join(
+                f"{name} x{math.exp(sd):.2f}"
+                if kinds[name] == Statistic.ERROR_RATIO
+                else f"{name} {100 * sd:.2f}"
+                for name, sd in spread.items()
+            )
+        )
+    typer.echo("simulator results, not a real actuator's")

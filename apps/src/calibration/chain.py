@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -108,6 +108,10 @@ class ChainResult:
     mean_errors: tuple[float, float] = field(default=(float("nan"), float("nan")))
     # the one-class SVM's statistics at each of `OCSVM_SETTINGS` (setting -> name -> value)
     ocsvm_by_setting: dict[OcsvmSetting, dict[str, float]] = field(default_factory=dict)
+
+
+# an execution engine's map (`cluster.Engine.map`): results in the jobs' order
+Mapper = Callable[[Callable[[ChainJob], ChainResult], Sequence[ChainJob]], Iterable[ChainResult]]
 
 
 def _statistic(result: DetectionResult, statistic: Statistic) -> float:
@@ -232,3 +236,12 @@ def run_job(job: ChainJob) -> ChainResult:
         return statistics_of(target, evaluation.detection, by_setting)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def run_in_process(
+    fn: Callable[[ChainJob], ChainResult], jobs: Sequence[ChainJob]
+) -> Iterator[ChainResult]:
+    """The `Mapper` without an engine: the jobs one by one in this process, each result
+    yielded as it is done (so a log shows each)."""
+    for job in jobs:
+        yield fn(job)

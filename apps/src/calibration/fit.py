@@ -35,9 +35,8 @@ to its end (`FINAL_RADIUS`). If the budget runs out first, or the objective neve
 
 from __future__ import annotations
 
-import math
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,9 +44,23 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from punctures.apps.calibration.chain import ChainJob, ChainResult, OcsvmSetting, pooled, run_job
+from punctures.apps.calibration.chain import (
+    ChainJob,
+    ChainResult,
+    Mapper,
+    OcsvmSetting,
+    pooled,
+    run_in_process,
+    run_job,
+)
 from punctures.apps.calibration.history import History
-from punctures.apps.calibration.objective import Term, objective, profiled_setting, terms
+from punctures.apps.calibration.objective import (
+    Term,
+    describe_terms,
+    objective,
+    profiled_setting,
+    terms,
+)
 from punctures.apps.calibration.space import ParameterSpace, calibration_space
 from punctures.apps.calibration.targets import PAPER_DATASET1, get_target
 from punctures.datasets.catalog import code_version
@@ -62,8 +75,6 @@ FINAL_RADIUS = 0.01
 TOLERANCE = 1.0  # chi-square units
 MAX_BUDGET = 10_000
 MAX_CAMPAIGNS = 20
-
-Mapper = Callable[[Callable[[ChainJob], ChainResult], Sequence[ChainJob]], Iterable[ChainResult]]
 
 
 class CalibrationFailed(PuncturesError):
@@ -130,9 +141,6 @@ class CalibrationResult:
     @property
     def evaluations(self) -> int:
         return len(self.history)
-
-
-_DETECTION = ("accuracy", "precision", "recall")
 
 
 class _Stop(Exception):
@@ -207,18 +215,9 @@ class _Search:
 
     def _line(self, e: Evaluated) -> str:
         best = min(h.objective for h in self.history)
-        m = {t.name: t.measured for t in e.terms}
-
-        def detection(kind: str) -> str:
-            acc, prec, rec = (m.get(f"{kind} {s}", math.nan) for s in _DETECTION)
-            setting = f" at {e.ocsvm.describe()}" if kind == "ocsvm" and e.ocsvm else ""
-            return f"{kind}{setting} {100 * acc:.2f} % (P {prec:.2f}, R {rec:.2f})"
-
         return (
             f"evaluation {e.index}/{self.settings.budget}: objective {e.objective:.2f} "
-            f"(best {best:.2f}); autoencoder error ratio "
-            f"1:{m.get('autoencoder error_ratio', math.nan):.1f}; "
-            + "; ".join(detection(k) for k in ("autoencoder", "ocsvm", "iforest"))
+            f"(best {best:.2f}); " + describe_terms(e.terms, e.ocsvm)
         )
 
     def __call__(self, u: np.ndarray) -> float:
@@ -271,7 +270,7 @@ def calibrate(
         if settings.history
         else None
     )
-    search = _Search(settings, space, mapper or _in_process, log, history)
+    search = _Search(settings, space, mapper or run_in_process, log, history)
     start = space.start()
     try:
         search.evaluate_many(first_points(start))  # one batch: in parallel on an engine
@@ -347,10 +346,3 @@ def _result(
             "nothing was written; raise --budget or check the target"
         )
     return result
-
-
-def _in_process(
-    fn: Callable[[ChainJob], ChainResult], jobs: Sequence[ChainJob]
-) -> Iterator[ChainResult]:
-    for job in jobs:  # one by one, so the log shows each as it is done
-        yield fn(job)

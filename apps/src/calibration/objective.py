@@ -96,3 +96,21 @@ def terms(target: CalibrationTarget, result: ChainResult) -> list[Term]:
 def objective(target: CalibrationTarget, result: ChainResult) -> float:
     """The sum of squared z-scores (`FAILED` when a statistic could not be computed)."""
     return _chi2(terms(target, result))
+
+
+_DETECTION = ("accuracy", "precision", "recall")
+
+
+def describe_terms(measured: list[Term], ocsvm: OcsvmSetting | None) -> str:
+    """The measured statistics in one line: the autoencoder's error ratio, then each
+    detector's accuracy, precision and recall (the one-class SVM's at `ocsvm`)."""
+    m = {t.name: t.measured for t in measured}
+
+    def detection(kind: str) -> str:
+        acc, prec, rec = (m.get(f"{kind} {s}", math.nan) for s in _DETECTION)
+        setting = f" at {ocsvm.describe()}" if kind == "ocsvm" and ocsvm else ""
+        return f"{kind}{setting} {100 * acc:.2f} % (P {prec:.2f}, R {rec:.2f})"
+
+    return f"autoencoder error ratio 1:{m.get('autoencoder error_ratio', math.nan):.1f}; " + (
+        "; ".join(detection(k) for k in ("autoencoder", "ocsvm", "iforest"))
+    )
