@@ -5,10 +5,8 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-import shutil
 import struct
 import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -82,8 +80,11 @@ def build_args(
 
 
 def rerun_binary() -> str:
-    exe = Path(sys.executable).parent / "rerun"
-    return str(exe) if exe.exists() else (shutil.which("rerun") or "rerun")
+    """The rerun binary the viewer starts (not the wheel's launcher script, whose child
+    would outlive a kill)."""
+    from punctures.viewer.view import rerun_executable
+
+    return rerun_executable() or "rerun"
 
 
 def rerun_check(path: Path, *extra: str) -> subprocess.CompletedProcess[str]:

@@ -525,6 +525,8 @@ def test_serve_streams_the_same_view_and_hosts_the_web_viewer(
             server.kill()
             raise
     assert server.returncode in (0, 130), server.stderr.read()
+    # the servers went with it: nothing left listening on either port
+    assert listening_on(web) == listening_on(grpc) == set()
 
 
 def test_bind_exposes_the_servers_on_purpose_with_a_warning(
@@ -562,3 +564,4 @@ def test_bind_exposes_the_servers_on_purpose_with_a_warning(
             raise
     err = server.stderr.read()
     assert "warning: --bind 0.0.0.0" in err and "other machines" in err, err
+    assert listening_on(web) == listening_on(grpc) == set()  # not left exposed

@@ -8,6 +8,7 @@ unless the user turned it on (`TELEMETRY_ENABLED`).
 from __future__ import annotations
 
 import atexit
+import importlib.util
 import ipaddress
 import os
 import shutil
@@ -73,8 +74,20 @@ def has_display() -> bool:
 
 
 def rerun_executable() -> str | None:
-    exe = Path(sys.executable).parent / "rerun"
-    return str(exe) if exe.exists() else None
+    """The rerun binary itself: `RERUN_CLI_PATH` when set (as rerun's own launcher reads
+    it), else the one the rerun-sdk wheel ships, else a `rerun` on PATH. Not the wheel's
+    `rerun` script: that is a Python launcher running the binary as its child, so
+    stopping it would leave the servers running (and listening) after `--serve` ends."""
+    override = os.environ.get("RERUN_CLI_PATH")
+    if override:
+        return override
+    package = importlib.util.find_spec("rerun_cli")
+    if package is not None and package.origin is not None:
+        name = "rerun.exe" if sys.platform == "win32" else "rerun"
+        exe = Path(package.origin).parent / name
+        if exe.exists():
+            return str(exe)
+    return shutil.which("rerun")
 
 
 ProgressFn = Callable[[int, int], None]  # (episodes logged, episodes in the view)
@@ -251,7 +264,7 @@ class _Servers:
 
 def _start_servers(bind: str, web_port: int, grpc_port: int) -> _Servers:
     """Start `rerun --serve-web` and wait until its gRPC port takes connections."""
-    exe = rerun_executable() or shutil.which("rerun")
+    exe = rerun_executable()
     if exe is None:
         raise InvalidInput("--serve", "the rerun binary is not installed; use --save FILE.rrd")
     cmd = [exe, "--serve-web", "--bind", bind, "--port", str(grpc_port)]
