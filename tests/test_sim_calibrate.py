@@ -144,7 +144,8 @@ def test_the_objective_is_zero_at_the_papers_numbers_and_grows_away_from_them():
     far = ChainResult(worse, 417, 212)
     z = {t.name: t.z for t in terms(target, far)}
     assert z["autoencoder error_ratio"] == pytest.approx(
-        math.log(143 / (20.42 / 1.76)) / math.sqrt(1 / 205 + 1 / 212)
+        # the paper's one campaign and the candidate's: the same split size, both measured
+        math.log(143 / (20.42 / 1.76)) / (math.sqrt(1 / 205 + 1 / 212) * math.sqrt(2))
     )
     assert objective(target, far) > 100
     assert all(s.statistic in Statistic for s in target.statistics)
@@ -226,10 +227,34 @@ def test_campaigns_pool_into_one_result_of_their_means_and_summed_counts():
     both = pooled(target, [a, b])
     assert both.statistics[ratio] == pytest.approx(20.0)  # geometric: a ratio
     assert all(both.statistics[n] == pytest.approx(0.94) for n in names if n != ratio)
-    assert (both.episodes, both.punctured) == (800, 400)  # the standard errors shrink
+    assert (both.episodes, both.punctured, both.campaigns) == (800, 400, 2)
     assert both.mean_errors == pytest.approx((1.0, 25.0))
     assert both.ocsvm_by_setting[setting]["ocsvm accuracy"] == pytest.approx(0.6)
     assert objective(target, both) != objective(target, a)
+
+
+def test_pooling_campaigns_never_makes_the_papers_numbers_more_certain_than_one_campaign():
+    """C identical campaigns pooled: each difference's error falls from s sqrt(2) to
+    s sqrt(1 + 1/C), never below the paper's own s, and by the same factor for every
+    statistic, a published 1.0 included (with the counts summed alone, its binomial
+    error would shrink as 1/n and its weight grow past the others')."""
+    target = get_target(PAPER_DATASET1)
+    off = {
+        n: (v * 1.3 if n == "autoencoder error_ratio" else v - 0.02)
+        for n, v in target.paper_numbers().items()
+    }
+    one = ChainResult(off, 413, 210)
+    z1 = {t.name: t.z for t in terms(target, one)}
+    for c in (2, 4, 20):
+        many = pooled(target, [one] * c)
+        assert many.campaigns == c and many.episodes == 413 * c
+        zc = {t.name: t.z for t in terms(target, many)}
+        gain = math.sqrt(2 / (1 + 1 / c))
+        assert zc == pytest.approx({n: z * gain for n, z in z1.items()})
+        assert objective(target, many) == pytest.approx(objective(target, one) * gain**2)
+    assert z1["ocsvm precision"] == pytest.approx(
+        -0.02 / (math.sqrt((212 / 214) * (2 / 214) / 214) * math.sqrt(2))
+    )
 
 
 def test_a_calibration_over_two_campaigns_runs_both_seeds(tmp_path, capsys):

@@ -100,14 +100,16 @@ class ChainJob:
 @dataclass(frozen=True)
 class ChainResult:
     """A candidate's statistics on the target's test split, by `TargetStatistic.name`,
-    and the split's counts (what the objective's standard errors use)."""
+    the split's counts and how many campaigns they pool (what the objective's standard
+    errors use)."""
 
     statistics: dict[str, float]
-    episodes: int
+    episodes: int  # over every campaign pooled
     punctured: int
     mean_errors: tuple[float, float] = field(default=(float("nan"), float("nan")))
     # the one-class SVM's statistics at each of `OCSVM_SETTINGS` (setting -> name -> value)
     ocsvm_by_setting: dict[OcsvmSetting, dict[str, float]] = field(default_factory=dict)
+    campaigns: int = 1  # the campaigns whose statistics these are the mean of (`pooled`)
 
 
 # an execution engine's map (`cluster.Engine.map`): results in the jobs' order
@@ -153,8 +155,8 @@ def statistics_of(
 def pooled(target: CalibrationTarget, results: Sequence[ChainResult]) -> ChainResult:
     """One candidate's statistics over several campaigns (seeds): each statistic's mean
     over them (the error ratio's geometric mean, as it is a ratio), the mean errors'
-    means, and the test splits' counts summed, so the objective's standard errors are
-    those of the campaigns' test splits together."""
+    means, the test splits' counts summed and the campaigns counted (the objective's
+    standard errors take both)."""
     if len(results) == 1:
         return results[0]
     ratios = {s.name for s in target.statistics if s.statistic == Statistic.ERROR_RATIO}
@@ -177,6 +179,7 @@ def pooled(target: CalibrationTarget, results: Sequence[ChainResult]) -> ChainRe
         sum(r.punctured for r in results),
         (float(working), float(punctured)),
         by_setting,
+        sum(r.campaigns for r in results),
     )
 
 

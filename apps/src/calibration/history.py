@@ -30,6 +30,7 @@ def _result_to_json(result: ChainResult) -> dict[str, Any]:
         "statistics": result.statistics,
         "episodes": result.episodes,
         "punctured": result.punctured,
+        "campaigns": result.campaigns,
         "mean_errors": list(result.mean_errors),
         "ocsvm_by_setting": [
             [setting.nu, setting.gamma_scale, stats]
@@ -49,6 +50,7 @@ def _result_from_json(data: dict[str, Any]) -> ChainResult:
             OcsvmSetting(float(nu), float(gamma)): {str(k): float(v) for k, v in s.items()}
             for nu, gamma, s in data["ocsvm_by_setting"]
         },
+        int(data.get("campaigns", 1)),  # a history written before pooling: one each
     )
 
 

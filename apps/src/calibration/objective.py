@@ -1,8 +1,17 @@
 """How far a candidate's statistics are from the paper's: a sum of squared z-scores.
 
-Each statistic's difference from the paper's value is divided by the standard error
-with which a test split of this size measures it, so no weight is chosen by hand and
-the objective is a chi-square: about one per statistic is as close as the data can tell.
+Each statistic's difference from the paper's value is divided by the standard error of
+that difference, so no weight is chosen by hand and the objective is a chi-square: about
+one per statistic is as close as the data can tell. Both sides are measured: the paper's
+value on one campaign's test split, the candidate's as the mean over C campaigns (`chain.
+pooled`) of test splits of the same size, so with s the standard error of one such split
+the difference has sqrt(s^2 + s^2 / C) = s sqrt(1 + 1/C). Pooling campaigns thus averages
+the simulator's draw away but never makes the paper's own number more certain than its
+one campaign made it, and every statistic keeps its weight relative to the others for
+any C (with the counts summed instead, a published 1.0 would gain weight faster than the
+rest, its binomial error shrinking as 1/n rather than 1/sqrt(n)).
+
+s, on one campaign's test split (the pooled counts over C):
 
 - accuracy, precision and recall: binomial, with the paper's value as the proportion
   (Agresti-Coull: two successes and two failures added, so a published 1.0 still has
@@ -43,13 +52,17 @@ class Term:
 
 
 def standard_error(statistic: TargetStatistic, result: ChainResult) -> float:
-    """The standard error of `statistic` on a test split of `result`'s size (module doc)."""
-    working = result.episodes - result.punctured
+    """The standard error of the difference between the paper's `statistic` and
+    `result`'s: s sqrt(1 + 1/C), s on one of `result`'s C campaigns (module doc)."""
+    c = max(result.campaigns, 1)
+    episodes, punctured = result.episodes / c, result.punctured / c
     if statistic.statistic == Statistic.ERROR_RATIO:
-        return math.sqrt(1 / max(working, 1) + 1 / max(result.punctured, 1))
-    n = result.episodes if statistic.statistic == Statistic.ACCURACY else result.punctured
-    p = (n * statistic.paper + 2) / (n + 4)
-    return math.sqrt(p * (1 - p) / (n + 4))
+        one = math.sqrt(1 / max(episodes - punctured, 1) + 1 / max(punctured, 1))
+    else:
+        n = episodes if statistic.statistic == Statistic.ACCURACY else punctured
+        p = (n * statistic.paper + 2) / (n + 4)
+        one = math.sqrt(p * (1 - p) / (n + 4))
+    return one * math.sqrt(1 + 1 / c)
 
 
 def _term(s: TargetStatistic, measured: float, result: ChainResult) -> Term:
