@@ -318,7 +318,11 @@ def _calibration_note(ev: Evaluation) -> list[str]:
             "punctured over working). The Dataset 1 rows of the paper's rule are therefore "
             "fits. Every other number (Datasets 2 and 3, the severity MSE, the deployable "
             "threshold's column and the detectors beyond the paper) is a **blind "
-            "prediction** of the calibrated simulator: the calibration never read them.",
+            "prediction** of the calibrated simulator: the calibration never read them. "
+            "All are one campaign's, this run's seed: the seed draws the rig unit as well "
+            "as the episodes, and one profile's Dataset 1 statistics move from seed to seed "
+            f"by more than their test split's error; `punctures sim score --profile {name} "
+            "--seeds 0-4` gives each seed's, their pool and their spread.",
             "",
         ]
     return lines
