@@ -245,6 +245,7 @@ def _run(
     from punctures.datasets.catalog import code_version
 
     t0 = time.perf_counter()
+    version = code_version()  # before the run: what a later edit of the tree cannot change
     tasks = _campaign_tasks(suite, out, stamp)
     unique = list(tasks.values())
 
@@ -338,7 +339,7 @@ def _run(
         "seeds": list(suite.seeds),
         "conditions": [c.name for c in suite.conditions],
         "detector_keys": detector_keys,
-        "code_version": code_version(),
+        "code_version": version,
         "created_utc": stamp,
         "campaigns": {
             c.name: {str(s): tasks[folder(c.campaign, s)].name for s in suite.seeds}
