@@ -227,15 +227,15 @@ def score(
     """Score a rig profile against a target on several campaigns: each seed's statistics
     and objective (what `calibrate` evaluates), their pool and their spread."""
     from punctures.apps import workflow
-    from punctures.apps.calibration.objective import Term, describe_terms
-    from punctures.apps.calibration.score import Scored, score_profile
+    from punctures.apps.calibration.objective import Scored, Term, describe_terms
+    from punctures.apps.calibration.score import score_profile
     from punctures.apps.calibration.targets import Statistic, get_target
     from punctures.cluster import open_engine
     from punctures.recorder.sim.profiles import load_profile
     from punctures.recorder.sweep import parse_seeds
     from punctures.validate import check_range
 
-    get_target(target)  # an unknown or blind target is refused before anything runs
+    statistics = get_target(target).statistics  # an unknown or blind target is refused here
     check_range("--fraction", fraction, 0.0, 1.0, low_inclusive=False)
     chosen = parse_seeds(seeds)
     rig = load_profile(profile)
@@ -243,7 +243,7 @@ def score(
     with open_engine(spec, say=workflow.stderr) as engine:
         result = score_profile(target, rig.params, chosen, mapper=engine.map, fraction=fraction)
     spread = result.spread()
-    kinds = {s.name: s.statistic for s in get_target(target).statistics}
+    kinds = {s.name: s.statistic for s in statistics}
 
     def as_json(s: Scored) -> dict[str, object]:
         return {

@@ -54,13 +54,7 @@ from punctures.apps.calibration.chain import (
     run_job,
 )
 from punctures.apps.calibration.history import History
-from punctures.apps.calibration.objective import (
-    Term,
-    describe_terms,
-    objective,
-    profiled_setting,
-    terms,
-)
+from punctures.apps.calibration.objective import Term, describe_terms, score
 from punctures.apps.calibration.space import ParameterSpace, calibration_space
 from punctures.apps.calibration.targets import PAPER_DATASET1, get_target
 from punctures.datasets.catalog import code_version
@@ -202,12 +196,9 @@ class _Search:
         return [self.cache[k] for k in keys]
 
     def _record(self, key: tuple[float, ...], result: ChainResult, replayed: bool) -> None:
-        value = objective(self.target, result)
         values = self.space.values(self.space.params_at(np.array(key)))
-        setting = profiled_setting(self.target, result)
-        done = Evaluated(
-            len(self.history) + 1, key, values, value, terms(self.target, result), setting
-        )
+        s = score(self.target, result)
+        done = Evaluated(len(self.history) + 1, key, values, s.objective, s.terms, s.ocsvm)
         self.cache[key] = done
         self.history.append(done)
         if self.log:

@@ -96,19 +96,36 @@ def profiled_setting(target: CalibrationTarget, result: ChainResult) -> OcsvmSet
     )
 
 
-def terms(target: CalibrationTarget, result: ChainResult) -> list[Term]:
-    """Every target statistic: the paper's value, the candidate's, the z-score (the
-    one-class SVM's at `profiled_setting`)."""
+@dataclass(frozen=True)
+class Scored:
+    """A result with its terms, their objective and the profiled one-class SVM setting."""
+
+    result: ChainResult
+    objective: float
+    terms: list[Term]
+    ocsvm: OcsvmSetting | None  # `profiled_setting`
+
+
+def score(target: CalibrationTarget, result: ChainResult) -> Scored:
+    """Every target statistic's term (the one-class SVM's at `profiled_setting`, found
+    once) and their sum of squared z-scores (`FAILED` when a statistic could not be
+    computed)."""
     measured = dict(result.statistics)
     setting = profiled_setting(target, result)
     if setting is not None:
         measured |= result.ocsvm_by_setting[setting]
-    return [_term(s, measured[s.name], result) for s in target.statistics]
+    found = [_term(s, measured[s.name], result) for s in target.statistics]
+    return Scored(result, _chi2(found), found, setting)
+
+
+def terms(target: CalibrationTarget, result: ChainResult) -> list[Term]:
+    """Every target statistic: the paper's value, the candidate's, the z-score (`score`)."""
+    return score(target, result).terms
 
 
 def objective(target: CalibrationTarget, result: ChainResult) -> float:
-    """The sum of squared z-scores (`FAILED` when a statistic could not be computed)."""
-    return _chi2(terms(target, result))
+    """The sum of squared z-scores (`score`)."""
+    return score(target, result).objective
 
 
 _DETECTION = ("accuracy", "precision", "recall")

@@ -20,38 +20,15 @@ import numpy as np
 
 from punctures.apps.calibration.chain import (
     ChainJob,
-    ChainResult,
     Mapper,
-    OcsvmSetting,
     pooled,
     run_in_process,
     run_job,
 )
-from punctures.apps.calibration.objective import Term, objective, profiled_setting, terms
+from punctures.apps.calibration.objective import Scored, score
 from punctures.apps.calibration.targets import Statistic, get_target
 from punctures.errors import InvalidInput
 from punctures.recorder.sim.params import SimParams
-
-
-@dataclass(frozen=True)
-class Scored:
-    """One set of target statistics with its objective: a campaign's or a pool's."""
-
-    result: ChainResult
-    objective: float
-    terms: list[Term]
-    ocsvm: OcsvmSetting | None  # the profiled one-class SVM setting (`objective`)
-
-
-def scored(target_name: str, result: ChainResult) -> Scored:
-    """`result` with its objective, terms and profiled one-class SVM setting."""
-    target = get_target(target_name)
-    return Scored(
-        result,
-        objective(target, result),
-        terms(target, result),
-        profiled_setting(target, result),
-    )
 
 
 @dataclass(frozen=True)
@@ -90,16 +67,15 @@ def score_profile(
 ) -> ProfileScore:
     """Run the target's chain on `params` for each seed (through `mapper`, default in this
     process) and score every campaign and their pool."""
-    get_target(target)  # an unknown or blind target is refused before anything runs
+    spec = get_target(target)  # an unknown or blind target is refused before anything runs
     if not seeds:
         raise InvalidInput("--seeds", "no seed given; give at least one, e.g. 0-4")
     values = params.to_dict()
     jobs = [ChainJob(target, values, seed, fraction, workdir) for seed in seeds]
     results = list((mapper or run_in_process)(run_job, jobs))
-    pool = pooled(get_target(target), results)
     return ProfileScore(
         target,
         tuple(seeds),
-        tuple(scored(target, r) for r in results),
-        scored(target, pool),
+        tuple(score(spec, r) for r in results),
+        score(spec, pooled(spec, results)),
     )
